@@ -1,0 +1,86 @@
+"""The ``[coupling]`` section: scheme, acceleration, convergence, windows, transport.
+
+The vocabulary follows preCICE where it fits (``serial-explicit``, ``serial-implicit``,
+``aitken``, ``max-iterations``); hyphenated keys are accepted and normalised to underscores by
+:func:`load`. The workflows' ``--coupling none|one-way|explicit|implicit`` maps onto ``scheme``
+through :data:`CLI_SCHEMES`.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Literal, Mapping
+
+from workflows.config import ConfigError, from_dict
+
+__all__ = ["CouplingConfig", "load", "CLI_SCHEMES", "scheme_from_cli"]
+
+#: ``--coupling`` flag value -> ``scheme``
+CLI_SCHEMES = {"none": "none", "one-way": "one-way", "explicit": "serial-explicit",
+               "implicit": "serial-implicit"}
+
+
+@dataclass(frozen=True)
+class CouplingConfig:
+    scheme: Literal["none", "one-way", "serial-explicit", "serial-implicit"] = "serial-implicit"
+    acceleration: Literal["none", "aitken", "constant"] = "aitken"
+    initial_relaxation: float = 0.5       # omega_0 (Aitken's first omega; the constant omega)
+    max_iterations: int = 20              # sub-iterations per window (serial-implicit)
+    convergence: float = 1e-4             # relative L2 of the displacement update
+    on_no_convergence: Literal["stop", "continue"] = "stop"
+    window: int = 1                       # fluid steps per coupling window
+    subcycle: int = 1                     # structure steps per window
+    remap_fraction: float = 0.1           # re-map when the interface moved > this * dx
+    transport: Literal["inprocess", "mpi"] = "inprocess"
+    solid_ranks: int = 1
+    peer_timeout_s: float = 10.0
+    interface_tolerance: float = 1.0      # allowed gap/overlap as a fraction of dx
+
+    def __post_init__(self):
+        if not (0.0 < self.initial_relaxation <= 1.0):
+            raise ConfigError(f"coupling.initial_relaxation: {self.initial_relaxation} must be in (0, 1]")
+        if self.max_iterations < 1:
+            raise ConfigError(f"coupling.max_iterations: {self.max_iterations} must be >= 1")
+        if not (0.0 < self.convergence < 1.0):
+            raise ConfigError(f"coupling.convergence: {self.convergence} must be in (0, 1) "
+                              "(a relative tolerance)")
+        if self.window < 1:
+            raise ConfigError(f"coupling.window: {self.window} must be >= 1 fluid steps")
+        if self.subcycle < 1:
+            raise ConfigError(f"coupling.subcycle: {self.subcycle} must be >= 1 structure steps")
+        if self.remap_fraction <= 0.0:
+            raise ConfigError(f"coupling.remap_fraction: {self.remap_fraction} must be > 0")
+        if self.solid_ranks < 1:
+            raise ConfigError(f"coupling.solid_ranks: {self.solid_ranks} must be >= 1")
+        if self.solid_ranks > 1 and self.transport != "mpi":
+            raise ConfigError("coupling.solid_ranks > 1 needs coupling.transport = \"mpi\"")
+        if self.peer_timeout_s <= 0.0:
+            raise ConfigError(f"coupling.peer_timeout_s: {self.peer_timeout_s} must be > 0")
+        if self.interface_tolerance <= 0.0:
+            raise ConfigError(f"coupling.interface_tolerance: {self.interface_tolerance} must be > 0")
+
+    @property
+    def two_way(self) -> bool:
+        return self.scheme in ("serial-explicit", "serial-implicit")
+
+
+def _normalise(table: Mapping[str, Any] | None) -> dict:
+    out: dict = {}
+    for k, v in dict(table or {}).items():
+        key = str(k).replace("-", "_")
+        if key in out:
+            raise ConfigError(f"coupling.{key}: given twice (as {k!r} and its other spelling)")
+        out[key] = v
+    return out
+
+
+def load(table: Mapping[str, Any] | None) -> CouplingConfig:
+    """The ``[coupling]`` TOML table -> :class:`CouplingConfig` (``max-iterations`` etc. accepted)."""
+    return from_dict(CouplingConfig, _normalise(table), "coupling")
+
+
+def scheme_from_cli(flag: str) -> str:
+    """``--coupling`` value (none|one-way|explicit|implicit) -> ``scheme``."""
+    try:
+        return CLI_SCHEMES[flag]
+    except KeyError:
+        raise ConfigError(f"--coupling {flag!r}: allowed values: {', '.join(CLI_SCHEMES)}") from None

@@ -1,0 +1,265 @@
+"""Nearest-surface mapping between fluid interface particles and structure interface facets.
+
+Each fluid point is projected onto its nearest facet of the structure's wetted surface; the
+facet id, the local coordinate of the foot point and the facet's shape-function values there are
+stored. Where the projection falls outside every facet the closest point of the closed facet is
+used, which is then a facet node (or, in 3-D, a point on a facet edge): the clipped projection.
+
+* ``consistent(values)``  (m, c) nodal values  -> (n, c) values at the points   (u, v: S -> F)
+* ``conservative(forces)`` (n, c) point forces -> (m, c) nodal forces           (F: F -> S)
+
+``conservative`` is the transpose of ``consistent`` (``W.T``), so the total force is preserved
+exactly (each row of ``W`` sums to one) and, for points lying on the surface, the moment too
+(``sum_a X_a W_ia = x_i`` for isoparametric facets).
+
+Supported facets:
+
+* 2-D, npf = 2: straight segments (P1), local coordinate xi in [0, 1].
+* 2-D, npf = 3: quadratic segments (P2) with node order ``[end0, end1, mid]``; the foot point is
+  found by Newton's method on the quadratic curve, started from the straight-segment projection.
+* 3-D, npf = 3: linear triangles (P1), local coordinates (xi, eta) with N = [1-xi-eta, xi, eta].
+
+Everything is vectorised over points; candidate facets come from a KD-tree over the facet
+centres, widened only for the (rare) points whose nearest facet could lie outside the first set.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.spatial import cKDTree
+
+__all__ = ["NearestSurfaceMap", "shape_functions"]
+
+
+def _as2d(a, name: str, dtype=np.float64) -> np.ndarray:
+    a = np.ascontiguousarray(a, dtype=dtype)
+    if a.ndim != 2:
+        raise ValueError(f"{name}: expected a 2-D array, got shape {a.shape}")
+    return a
+
+
+def shape_functions(kind: str, local: np.ndarray) -> np.ndarray:
+    """Shape-function values (n, npf) at local coordinates (n, l) for a facet kind."""
+    if kind == "seg2":
+        x = local[:, 0]
+        return np.stack([1.0 - x, x], axis=1)
+    if kind == "seg3":
+        x = local[:, 0]
+        return np.stack([(1.0 - x) * (1.0 - 2.0 * x), x * (2.0 * x - 1.0), 4.0 * x * (1.0 - x)], axis=1)
+    if kind == "tri3":
+        x, y = local[:, 0], local[:, 1]
+        return np.stack([1.0 - x - y, x, y], axis=1)
+    raise ValueError(f"unknown facet kind {kind!r}")
+
+
+def _closest_seg2(p, a, b):
+    ab = b - a
+    L2 = np.einsum("ij,ij->i", ab, ab)
+    t = np.einsum("ij,ij->i", p - a, ab) / np.where(L2 > 0, L2, 1.0)
+    inside = (t >= 0.0) & (t <= 1.0)
+    t = np.clip(t, 0.0, 1.0)
+    q = a + t[:, None] * ab
+    return q, t[:, None], inside
+
+
+def _closest_seg3(p, a, b, c, iters: int = 12):
+    """Closest point on the quadratic curve x(xi) = N0 a + N1 b + N2 c (c = mid node)."""
+    _, t0, _ = _closest_seg2(p, a, b)
+    x = t0[:, 0].copy()
+    for _ in range(iters):
+        N = shape_functions("seg3", x[:, None])
+        dN = np.stack([4.0 * x - 3.0, 4.0 * x - 1.0, 4.0 - 8.0 * x], axis=1)
+        q = N[:, 0:1] * a + N[:, 1:2] * b + N[:, 2:3] * c
+        dq = dN[:, 0:1] * a + dN[:, 1:2] * b + dN[:, 2:3] * c
+        d2q = 4.0 * a + 4.0 * b - 8.0 * c
+        r = q - p
+        f = np.einsum("ij,ij->i", r, dq)
+        gn = np.einsum("ij,ij->i", dq, dq)
+        fp = gn + np.einsum("ij,ij->i", r, d2q)
+        fp = np.where(fp > 0.1 * gn, fp, gn)  # Gauss-Newton where the curvature term misleads
+        step = f / np.where(fp > 0, fp, 1.0)
+        x = np.clip(x - step, 0.0, 1.0)
+        if np.all(np.abs(step) < 1e-15):
+            break
+    N = shape_functions("seg3", x[:, None])
+    q = N[:, 0:1] * a + N[:, 1:2] * b + N[:, 2:3] * c
+    # the end points are candidates too (the curve's distance function need not be convex)
+    for xe, e in ((0.0, a), (1.0, b)):
+        de = np.einsum("ij,ij->i", p - e, p - e)
+        dq_ = np.einsum("ij,ij->i", p - q, p - q)
+        better = de < dq_
+        if np.any(better):
+            x = np.where(better, xe, x)
+            q = np.where(better[:, None], e, q)
+    inside = (x > 0.0) & (x < 1.0)
+    return q, x[:, None], inside
+
+
+def _closest_tri3(p, a, b, c):
+    """Closest point on triangles (Ericson, Real-Time Collision Detection 5.1.5), vectorised."""
+    ab, ac, ap = b - a, c - a, p - a
+    dot = lambda u, v: np.einsum("ij,ij->i", u, v)  # noqa: E731
+    d1, d2 = dot(ab, ap), dot(ac, ap)
+    bp = p - b
+    d3, d4 = dot(ab, bp), dot(ac, bp)
+    cp = p - c
+    d5, d6 = dot(ab, cp), dot(ac, cp)
+    vc = d1 * d4 - d3 * d2
+    vb = d5 * d2 - d1 * d6
+    va = d3 * d6 - d5 * d4
+    with np.errstate(divide="ignore", invalid="ignore"):
+        v_ab = d1 / (d1 - d3)
+        w_ac = d2 / (d2 - d6)
+        w_bc = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        den = 1.0 / (va + vb + vc)
+        v_in, w_in = vb * den, vc * den
+    conds = [
+        (d1 <= 0) & (d2 <= 0),
+        (d3 >= 0) & (d4 <= d3),
+        (vc <= 0) & (d1 >= 0) & (d3 <= 0),
+        (d6 >= 0) & (d5 <= d6),
+        (vb <= 0) & (d2 >= 0) & (d6 <= 0),
+        (va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0),
+    ]
+    xi = np.select(conds, [0.0, 1.0, v_ab, 0.0, 0.0, 1.0 - w_bc], default=v_in)
+    eta = np.select(conds, [0.0, 0.0, 0.0, 1.0, w_ac, w_bc], default=w_in)
+    inside = ~np.any(np.stack(conds), axis=0)
+    q = a + xi[:, None] * ab + eta[:, None] * ac
+    return q, np.stack([xi, eta], axis=1), inside
+
+
+class NearestSurfaceMap:
+    """Projection of ``points`` (n, dim) onto the surface ``nodes`` (m, dim) / ``facets`` (k, npf).
+
+    Attributes after construction (and after each :meth:`update`):
+
+    ``facet`` (n,) int    nearest facet of each point
+    ``local`` (n, l)      local coordinate(s) of the foot point on that facet
+    ``projected`` (n, dim) the foot points
+    ``distance`` (n,)     distance of each point to the surface
+    ``outside`` (n,) bool the perpendicular projection fell outside every facet (clipped: foot
+                          point on the facet's boundary, a node in 2-D)
+    ``weights``           scipy.sparse CSR (n, m): consistent = W @ values
+    ``remap_time_s``      wall time of the last (re)mapping
+    """
+
+    def __init__(self, nodes, facets, points):
+        self.facets = _as2d(facets, "facets", np.int64)
+        nodes = _as2d(nodes, "nodes")
+        self.dim = nodes.shape[1]
+        k, npf = self.facets.shape
+        if k == 0:
+            raise ValueError("the interface has no facets")
+        if self.dim == 2 and npf == 2:
+            self.kind = "seg2"
+        elif self.dim == 2 and npf == 3:
+            self.kind = "seg3"
+        elif self.dim == 3 and npf == 3:
+            self.kind = "tri3"
+        elif self.dim == 3 and npf == 6:
+            raise NotImplementedError("P2 (6-node) triangle facets are not supported yet; "
+                                      "use P1 interface facets in 3-D")
+        else:
+            raise ValueError(f"unsupported facets: dim={self.dim}, nodes per facet={npf} "
+                             "(2-D: 2 or 3, 3-D: 3)")
+        if self.facets.min() < 0 or self.facets.max() >= nodes.shape[0]:
+            raise ValueError(f"facets refer to node ids outside 0..{nodes.shape[0] - 1}")
+        self.update(nodes, points)
+
+    # -- building --------------------------------------------------------------------------
+
+    def update(self, nodes=None, points=None) -> "NearestSurfaceMap":
+        """Re-map after the nodes and/or points moved (facet connectivity unchanged)."""
+        t0 = time.perf_counter()
+        if nodes is not None:
+            self.nodes = _as2d(nodes, "nodes")
+            if self.nodes.shape[1] != self.dim:
+                raise ValueError(f"nodes: expected dimension {self.dim}, got {self.nodes.shape[1]}")
+        if points is not None:
+            self.points = _as2d(points, "points")
+            if self.points.shape[1] != self.dim:
+                raise ValueError(f"points: expected dimension {self.dim}, got {self.points.shape[1]}")
+        X = self.nodes[self.facets]  # (k, npf, dim)
+        centres = X.mean(axis=1)
+        ctrl = X
+        if self.kind == "seg3":  # the Bezier control point bounds the curve's bulge
+            bez = 2.0 * X[:, 2] - 0.5 * (X[:, 0] + X[:, 1])
+            ctrl = np.concatenate([X, bez[:, None, :]], axis=1)
+        r_max = float(np.sqrt(((ctrl - centres[:, None, :]) ** 2).sum(-1)).max())
+        tree = cKDTree(centres)
+        k = centres.shape[0]
+        n = self.points.shape[0]
+        facet = np.zeros(n, dtype=np.int64)
+        local = np.zeros((n, 2 if self.kind == "tri3" else 1))
+        proj = np.zeros((n, self.dim))
+        dist = np.full(n, np.inf)
+        inside = np.zeros(n, dtype=bool)
+        todo = np.arange(n)
+        K = min(k, 4 if self.dim == 2 else 8)
+        while todo.size:
+            dc, idx = tree.query(self.points[todo], K)
+            dc = dc.reshape(todo.size, K)
+            idx = idx.reshape(todo.size, K)
+            p = np.repeat(self.points[todo], K, axis=0)
+            f = idx.ravel()
+            q, loc, ins = self._closest(p, f)
+            d = np.sqrt(((p - q) ** 2).sum(-1)).reshape(todo.size, K)
+            j = np.argmin(d, axis=1)
+            rows = np.arange(todo.size)
+            sel = rows * K + j
+            facet[todo] = idx[rows, j]
+            local[todo] = loc[sel]
+            proj[todo] = q[sel]
+            dist[todo] = d[rows, j]
+            inside[todo] = ins[sel]
+            if K >= k:
+                break
+            # a facet not yet considered could be nearer if its centre is within d + r_max
+            todo = todo[dist[todo] > dc[:, -1] - r_max]
+            K = min(k, 4 * K)
+        self.facet, self.local, self.projected, self.distance = facet, local, proj, dist
+        self.outside = ~inside
+        N = shape_functions(self.kind, local)
+        npf = self.facets.shape[1]
+        self.weights = sp.csr_matrix(
+            (N.ravel(), self.facets[facet].ravel(), np.arange(0, n * npf + 1, npf)),
+            shape=(n, self.nodes.shape[0]))
+        self._wt = self.weights.T.tocsr()
+        self.remap_time_s = time.perf_counter() - t0
+        return self
+
+    def _closest(self, p, f):
+        F = self.facets[f]
+        a, b, c = self.nodes[F[:, 0]], self.nodes[F[:, 1]], None
+        if self.kind == "seg2":
+            return _closest_seg2(p, a, b)
+        c = self.nodes[F[:, 2]]
+        if self.kind == "seg3":
+            return _closest_seg3(p, a, b, c)
+        return _closest_tri3(p, a, b, c)
+
+    # -- mapping -----------------------------------------------------------------------------
+
+    @property
+    def n_points(self) -> int:
+        return self.points.shape[0]
+
+    @property
+    def n_nodes(self) -> int:
+        return self.nodes.shape[0]
+
+    def consistent(self, values) -> np.ndarray:
+        """Nodal values (m, c) interpolated at the projected points -> (n, c)."""
+        v = np.asarray(values, dtype=np.float64)
+        if v.shape[0] != self.n_nodes:
+            raise ValueError(f"consistent: expected {self.n_nodes} nodal rows, got {v.shape[0]}")
+        return np.ascontiguousarray(self.weights @ v)
+
+    def conservative(self, forces) -> np.ndarray:
+        """Point forces (n, c) distributed onto the nodes with W^T -> (m, c); sums preserved."""
+        F = np.asarray(forces, dtype=np.float64)
+        if F.shape[0] != self.n_points:
+            raise ValueError(f"conservative: expected {self.n_points} point rows, got {F.shape[0]}")
+        return np.ascontiguousarray(self._wt @ F)

@@ -1,0 +1,368 @@
+"""Coupling schemes: fluid-only, one-way, serial-explicit and serial-implicit (Aitken).
+
+One call of :meth:`Scheme.advance` is one coupling window of ``window`` fluid steps (the
+structure sub-cycled ``subcycle`` times). Per window, as in preCICE::
+
+    checkpoint (implicit)  ->  fluid solve with the wall's displacement guess  ->  write forces
+    ->  solid advance      ->  read displacement  ->  restore and iterate, or accept  ->  report
+
+Forces handed to the solid are the fluid forces averaged over the window, mapped conservatively;
+the fluid's wall follows the mapped (consistent) displacement, linearly interpolated over the
+window from its accepted start to the end-of-window value (the current one for explicit).
+
+Diagnostics per window (:class:`StepReport`): iterations, residual (relative L2 of the
+displacement update), relaxation factor, the work done by the fluid on the structure at the
+interface (trapezoidal in the force, matching Newmark's energy identity) and the solid's own
+reported energy, so the interface energy balance can be checked.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+import warnings
+from typing import Any, Callable
+
+import numpy as np
+
+from .config import CouplingConfig
+from .mapping import NearestSurfaceMap
+from .protocol import CouplingError
+
+__all__ = ["StepReport", "Scheme", "FluidOnly", "OneWay", "SerialExplicit", "SerialImplicit",
+           "make_scheme", "CouplingError", "CouplingWarning"]
+
+
+class CouplingWarning(UserWarning):
+    pass
+
+
+@dataclasses.dataclass
+class StepReport:
+    step: int                  # window number, from 1
+    t: float                   # time at the end of the window
+    iterations: int            # fluid+solid solves in this window
+    residual: float            # relative L2 of the last displacement update (0 if not iterated)
+    converged: bool
+    omega: float               # last relaxation factor used (1 for explicit)
+    work: float                # interface work of the fluid on the solid in this window
+    interface_work: float      # cumulative
+    solid_energy: float        # solid kinetic + strain + dissipated - gravity work (nan: none)
+    solid_work: float          # the solid's own count of the work of the applied forces (nan)
+    force_total: tuple         # total force on the interface (sum over points), per component
+    max_displacement: float    # max |u| over the interface nodes
+    remapped: bool
+    wall_s: float
+
+
+def _norm(a: np.ndarray) -> float:
+    return float(np.sqrt(np.sum(a * a)))
+
+
+class Scheme:
+    """Base: the window loop and diagnostics. Subclasses choose the iteration."""
+
+    name = "none"
+    two_way = False
+    uses_solid = True
+
+    def __init__(self, cfg: CouplingConfig, fluid, solid=None, mapping: NearestSurfaceMap | None = None,
+                 *, dt: float | None = None, dx: float | None = None, recorder=None,
+                 on_window: Callable[["Scheme", StepReport], None] | None = None):
+        self.cfg, self.fluid, self.solid = cfg, fluid, solid
+        self.dt = float(dt if dt is not None else getattr(fluid, "dt"))
+        if not (self.dt > 0.0 and math.isfinite(self.dt)):
+            raise CouplingError(f"fluid time step dt = {self.dt!r} must be > 0")
+        self.dx = dx if dx is not None else getattr(fluid, "dx", None)
+        self.recorder, self.on_window = recorder, on_window
+        self.window_dt = self.dt * cfg.window
+        self.t = float(getattr(fluid, "t", 0.0) or 0.0)
+        self.step_count = 0
+        self.reports: list[StepReport] = []
+        self.unconverged: list[int] = []
+        self.interface_work = 0.0
+        self.remaps = 0
+        self.points = np.ascontiguousarray(fluid.interface()["points"], dtype=np.float64)
+        n, dim = self.points.shape
+        self.dim = dim
+        self.mapping = None
+        if self.uses_solid:
+            if solid is None:
+                raise CouplingError(f"scheme {self.name!r} needs a solid participant")
+            if mapping is None:
+                itf = solid.interface()
+                mapping = NearestSurfaceMap(itf["nodes"], itf["facets"], self.points)
+            if mapping.n_points != n:
+                raise CouplingError(f"the mapping has {mapping.n_points} points but the fluid "
+                                    f"interface has {n}")
+            self.mapping = mapping
+            m = mapping.n_nodes
+            self.nodes0 = mapping.nodes.copy()
+            u, v = solid.read_displacement()
+            self.u = np.ascontiguousarray(u, dtype=np.float64).reshape(m, dim)
+            self.v = np.ascontiguousarray(v, dtype=np.float64).reshape(m, dim)
+            self.force_nodes = np.zeros((m, dim))   # force the solid's state satisfies
+            # incremental mapping after re-maps: u_points = up_ref + W (u - un_ref)
+            self._un_ref = np.zeros((m, dim))
+            self._up_ref = np.zeros((n, dim))
+            e = self._energies()
+            self.solid_energy0 = e[0]
+        self.u_points = np.zeros((n, dim))
+        self.force_points = np.zeros((n, dim))
+
+    # -- helpers ------------------------------------------------------------------------------
+
+    def _map_u(self, u: np.ndarray) -> np.ndarray:
+        return self._up_ref + self.mapping.consistent(u - self._un_ref)
+
+    def _energies(self) -> tuple[float, float]:
+        fn = getattr(self.solid, "energies", None)
+        if fn is None:
+            return math.nan, math.nan
+        e = fn()
+        # mechanical energy + what damping took - what gravity gave: changes only by interface work
+        mech = (float(e.get("kinetic", 0.0)) + float(e.get("strain", 0.0))
+                + float(e.get("dissipated", 0.0)) - float(e.get("work_gravity", 0.0)))
+        return mech, float(e.get("work", math.nan))
+
+    def _fluid_window(self, up_start, up_end, vp) -> np.ndarray:
+        """``window`` fluid steps; the wall moves linearly from up_start to up_end. Returns the
+        window-averaged point forces."""
+        k = self.cfg.window
+        acc = np.zeros_like(self.force_points)
+        for j in range(1, k + 1):
+            if up_end is not None:
+                uj = up_end if j == k else up_start + (j / k) * (up_end - up_start)
+                self.fluid.write_displacement(uj, vp)
+            self.fluid.advance(self.dt)
+            acc += np.asarray(self.fluid.read_force(), dtype=np.float64)
+        return acc / k if k > 1 else acc
+
+    def _solid_window(self, F_nodes) -> tuple[np.ndarray, np.ndarray, float]:
+        """Write the forces, advance the solid ``subcycle`` times; returns (u, v, work)."""
+        s = self.cfg.subcycle
+        dts = self.window_dt / s
+        self.solid.write_force(F_nodes)
+        u_prev, F_prev, work = self.u, self.force_nodes, 0.0
+        for _ in range(s):
+            self.solid.advance(dts)
+            u, v = self.solid.read_displacement()
+            u = np.ascontiguousarray(u, dtype=np.float64)
+            work += float(np.sum(0.5 * (F_prev + F_nodes) * (u - u_prev)))
+            u_prev, F_prev = u, F_nodes
+        return u, np.ascontiguousarray(v, dtype=np.float64), work
+
+    def _maybe_remap(self) -> bool:
+        if self.mapping is None or not self.dx or self.cfg.remap_fraction <= 0:
+            return False
+        moved = float(np.max(np.abs(self.u - self._un_ref))) if self.u.size else 0.0
+        if moved <= self.cfg.remap_fraction * self.dx:
+            return False
+        up_now = self._map_u(self.u)      # where the points are with the accepted displacement
+        self.mapping.update(nodes=self.nodes0 + self.u, points=self.points + up_now)
+        self._un_ref = self.u.copy()
+        self._up_ref = up_now
+        self.remaps += 1
+        return True
+
+    # -- the window ---------------------------------------------------------------------------
+
+    def _iterate(self) -> tuple[int, float, bool, float, float]:
+        """Solve one window; set self.u, self.v, self.force_points, self.force_nodes."""
+        raise NotImplementedError
+
+    def advance(self) -> StepReport:
+        t0 = time.perf_counter()
+        it, res, conv, omega, work = self._iterate()
+        self.step_count += 1
+        self.t += self.window_dt
+        self.interface_work += work
+        if not conv:
+            self.unconverged.append(self.step_count)
+        remapped = self._maybe_remap() if self.two_way else False
+        if self.recorder is not None:
+            self.recorder.record(self.t, self.force_points)
+        if self.uses_solid:
+            e, w = self._energies()
+            umax = float(np.max(np.sqrt(np.sum(self.u * self.u, axis=1)))) if self.u.size else 0.0
+        else:
+            e, w, umax = math.nan, math.nan, 0.0
+        rep = StepReport(self.step_count, self.t, it, res, conv, omega, work, self.interface_work,
+                         e, w, tuple(float(x) for x in self.force_points.sum(axis=0)), umax,
+                         remapped, time.perf_counter() - t0)
+        self.reports.append(rep)
+        if self.on_window is not None:
+            self.on_window(self, rep)
+        return rep
+
+    def run(self, t_end: float | None = None, windows: int | None = None) -> list[StepReport]:
+        """Advance until ``t_end`` (to within half a window) or for ``windows`` windows."""
+        if t_end is None and windows is None:
+            raise ValueError("run: give t_end or windows")
+        out = []
+        n = 0
+        while True:
+            if windows is not None and n >= windows:
+                break
+            if t_end is not None and self.t + 0.5 * self.window_dt > t_end:
+                break
+            out.append(self.advance())
+            n += 1
+        return out
+
+    def summary(self) -> dict[str, Any]:
+        """Numbers for summary.json: iterations per window, residuals, energy balance."""
+        its = [r.iterations for r in self.reports]
+        d: dict[str, Any] = {
+            "scheme": self.name, "windows": self.step_count, "window": self.cfg.window,
+            "subcycle": self.cfg.subcycle,
+            "iterations_mean": float(np.mean(its)) if its else 0.0,
+            "iterations_max": int(max(its)) if its else 0,
+            "residual_max": float(max((r.residual for r in self.reports), default=0.0)),
+            "unconverged_windows": len(self.unconverged),
+            "unconverged_first": self.unconverged[:10],
+            "remaps": self.remaps,
+        }
+        if self.uses_solid:
+            e = self.reports[-1].solid_energy if self.reports else self.solid_energy0
+            de = e - self.solid_energy0
+            d.update({
+                "interface_work": self.interface_work,
+                "solid_energy_change": de,
+                "solid_work": self.reports[-1].solid_work if self.reports else math.nan,
+                "energy_balance_rel": (abs(de - self.interface_work)
+                                       / max(abs(self.interface_work), abs(de), 1e-300)
+                                       if math.isfinite(de) else math.nan),
+                "peak_displacement": float(max((r.max_displacement for r in self.reports), default=0.0)),
+            })
+        return d
+
+    def finalize(self) -> None:
+        if self.recorder is not None:
+            self.recorder.close()
+        for p in (self.fluid, self.solid):
+            fn = getattr(p, "finalize", None) if p is not None else None
+            if fn is not None:
+                fn()
+
+
+class FluidOnly(Scheme):
+    """``scheme = "none"``: the fluid alone (forces still recorded if a recorder is given)."""
+
+    name = "none"
+    uses_solid = False
+
+    def _iterate(self):
+        self.force_points = self._fluid_window(None, None, None)
+        return 1, 0.0, True, 1.0, 0.0
+
+
+class OneWay(Scheme):
+    """Fluid loads the structure; the fluid sees a fixed wall."""
+
+    name = "one-way"
+
+    def _iterate(self):
+        self.force_points = self._fluid_window(None, None, None)
+        F = self.mapping.conservative(self.force_points)
+        self.u, self.v, work = self._solid_window(F)
+        self.force_nodes = F
+        return 1, 0.0, True, 1.0, work
+
+
+class SerialExplicit(Scheme):
+    """Staggered: fluid with the structure's current position and velocity -> forces ->
+    structure step."""
+
+    name = "serial-explicit"
+    two_way = True
+
+    def _iterate(self):
+        up = self._map_u(self.u)
+        vp = self.mapping.consistent(self.v)
+        self.force_points = self._fluid_window(up, up, vp)
+        self.u_points = up
+        F = self.mapping.conservative(self.force_points)
+        self.u, self.v, work = self._solid_window(F)
+        self.force_nodes = F
+        return 1, 0.0, True, 1.0, work
+
+
+class SerialImplicit(Scheme):
+    """Staggered with sub-iterations: the fluid solves with a guess of the end-of-window
+    displacement, the solid answers; the guess is relaxed (Aitken, constant or none) until the
+    relative L2 change is below ``convergence`` or ``max_iterations`` is reached."""
+
+    name = "serial-implicit"
+    two_way = True
+
+    def __init__(self, *a, **kw):
+        super().__init__(*a, **kw)
+        self.iteration_log: list[list[float]] = []   # residuals per window
+
+    def _iterate(self):
+        cfg = self.cfg
+        # checkpoint
+        cp_fluid = self.fluid.save_state()
+        cp_solid = self.solid.save_state()
+        u0, F0_nodes = self.u, self.force_nodes
+        up0 = self._map_u(u0)
+        ug, vg = self.u.copy(), self.v.copy()    # guess: the last accepted values
+        r_old, omega = None, cfg.initial_relaxation
+        res, log = math.inf, []
+        for k in range(1, cfg.max_iterations + 1):
+            if k > 1:  # restore
+                self.fluid.load_state(cp_fluid)
+                self.solid.load_state(cp_solid)
+                self.u, self.force_nodes = u0, F0_nodes
+            # solve, write, advance
+            up = self._map_u(ug)
+            Fp = self._fluid_window(up0, up, self.mapping.consistent(vg))
+            F = self.mapping.conservative(Fp)
+            u, v, work = self._solid_window(F)
+            r = u - ug
+            nu, nr = _norm(u), _norm(r)
+            res = 0.0 if nr == 0.0 else (nr / nu if nu > 0.0 else math.inf)
+            log.append(res)
+            if res <= cfg.convergence or not math.isfinite(res):
+                break
+            if k == cfg.max_iterations:
+                break
+            # relax
+            if cfg.acceleration == "none":
+                omega = 1.0
+            elif cfg.acceleration == "constant" or r_old is None:
+                omega = cfg.initial_relaxation
+            else:  # Aitken on the displacement residual
+                dr = r - r_old
+                den = float(np.sum(dr * dr))
+                if den > 0.0:
+                    omega = -omega * float(np.sum(r_old * dr)) / den
+            r_old = r
+            ug = ug + omega * r
+            # the velocity guess follows the relaxed displacement with Newmark's sensitivity
+            # dv/du = 2/dt; the correction vanishes at convergence (vg -> the solid's v)
+            vg = v + (2.0 / self.window_dt) * (ug - u)
+        # accept
+        conv = res <= cfg.convergence
+        self.iteration_log.append(log)
+        self.u, self.v, self.force_nodes = u, v, F
+        self.force_points, self.u_points = Fp, up
+        if not conv:
+            msg = (f"serial-implicit: window {self.step_count + 1} (t = {self.t + self.window_dt:.6g} s) "
+                   f"did not converge in {k} iterations: residual {res:.3e} > {cfg.convergence:.1e}")
+            if cfg.on_no_convergence == "stop" or not math.isfinite(res):
+                raise CouplingError(msg + ("" if math.isfinite(res) else " (diverged)"))
+            warnings.warn(msg + "; continuing (coupling.on_no_convergence = \"continue\")",
+                          CouplingWarning, stacklevel=3)
+        return k, res, conv, omega, work
+
+
+_SCHEMES = {"none": FluidOnly, "one-way": OneWay, "serial-explicit": SerialExplicit,
+            "serial-implicit": SerialImplicit}
+
+
+def make_scheme(cfg: CouplingConfig, fluid, solid=None, mapping: NearestSurfaceMap | None = None,
+                **kw) -> Scheme:
+    """The scheme named by ``cfg.scheme`` (keywords: dt, dx, recorder, on_window)."""
+    return _SCHEMES[cfg.scheme](cfg, fluid, solid, mapping, **kw)

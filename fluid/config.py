@@ -1,0 +1,111 @@
+"""Parameters of the SMAC-SPH fluid solver (the ``[fluid]`` section of a scene TOML)."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal, Optional
+
+from workflows.config import ConfigError
+
+
+@dataclass(frozen=True)
+class PPEConfig:
+    """The pressure-correction Poisson solve (PETSc KSP, options under ``prefix``)."""
+    ksp: Literal["cg", "gmres", "bcgs"] = "cg"
+    pc: Literal["icc", "jacobi", "sor", "hypre", "gamg", "none"] = "icc"
+    rtol: float = 1e-7
+    atol: float = 1e-9
+    max_it: int = 500
+    warm_start: bool = True
+    prefix: str = "fluid_ppe_"
+
+    def __post_init__(self):
+        if not (0 < self.rtol < 1):
+            raise ConfigError(f"fluid.ppe.rtol = {self.rtol}: must be in (0, 1)")
+        if self.atol < 0:
+            raise ConfigError(f"fluid.ppe.atol = {self.atol}: must be >= 0")
+        if self.max_it < 1:
+            raise ConfigError(f"fluid.ppe.max_it = {self.max_it}: must be >= 1")
+
+
+@dataclass(frozen=True)
+class FluidConfig:
+    """SMAC-SPH: predictor (3), PPE (6)-(8), corrector (4), pressure update (5).
+
+    ``divergence`` selects the right side of the PPE: ``"printed"`` is the seed's eq. (8),
+    ``rho_i sum_j m_j (u_i/rho_i^2 + u_j/rho_j^2) . grad W``; ``"difference"`` is the consistent
+    form ``sum_j V_j (u_j - u_i) . grad W``; ``"corrected"`` (default) is the difference form with
+    the kernel-gradient correction matrix L_i, exact for linear fields also where the support is
+    cut by a free surface or a wall (tests/test_fluid_operators.py). ``laplacian``: ``"seed"`` is
+    eq. (7); ``"normalised"`` (default) divides (7) by its own lattice sum so that it is exact for
+    quadratic fields in the interior; the matrix stays symmetric (the scaling moves to the right
+    side), so CG applies to both.
+    """
+    dim: int = 2
+    dx: float = 0.01
+    h_factor: float = 1.3
+    kernel: Literal["wendland", "cubic"] = "wendland"
+    rho0: float = 1000.0
+    nu: float = 1.0e-6
+    gravity: tuple[float, ...] = (0.0, -9.81)
+    dt: float = 1.0e-3
+    dt_mode: Literal["fixed", "adaptive"] = "fixed"
+    cfl: float = 0.2
+    dt_max: float = 2.0e-3
+    divergence: Literal["corrected", "difference", "printed"] = "corrected"
+    laplacian: Literal["normalised", "seed"] = "normalised"
+    gradient: Literal["symmetric", "corrected"] = "symmetric"
+    surface_pressure: Literal["half-spacing", "zero"] = "half-spacing"
+    clamp_negative: bool = True
+    pressure_scheme: Literal["projection", "incremental"] = "projection"
+    surface_threshold: float = 0.75
+    density_relaxation: float = 0.05
+    shifting: Literal["none", "fickian"] = "fickian"
+    shifting_coeff: float = 1.0
+    reorder_every: int = 20
+    expected_speed: float = 0.0
+    speed_limit_factor: float = 20.0
+    ppe: PPEConfig = field(default_factory=PPEConfig)
+
+    def __post_init__(self):
+        if self.dim not in (2, 3):
+            raise ConfigError(f"fluid.dim = {self.dim}: allowed values: 2, 3")
+        if not self.dx > 0:
+            raise ConfigError(f"fluid.dx = {self.dx}: must be > 0")
+        if not (1.0 <= self.h_factor <= 2.5):
+            raise ConfigError(f"fluid.h_factor = {self.h_factor}: must be in [1.0, 2.5] (h/dx)")
+        if not self.rho0 > 0:
+            raise ConfigError(f"fluid.rho0 = {self.rho0}: must be > 0")
+        if self.nu < 0:
+            raise ConfigError(f"fluid.nu = {self.nu}: must be >= 0")
+        if len(self.gravity) != self.dim:
+            raise ConfigError(f"fluid.gravity has {len(self.gravity)} components; fluid.dim = {self.dim}")
+        if not self.dt > 0:
+            raise ConfigError(f"fluid.dt = {self.dt}: must be > 0")
+        if not (0 < self.cfl <= 1):
+            raise ConfigError(f"fluid.cfl = {self.cfl}: must be in (0, 1]")
+        if not (0 < self.surface_threshold < 1):
+            raise ConfigError(f"fluid.surface_threshold = {self.surface_threshold}: must be in (0, 1)")
+        if not (0 <= self.density_relaxation <= 1):
+            raise ConfigError(f"fluid.density_relaxation = {self.density_relaxation}: must be in [0, 1]")
+        if self.shifting_coeff < 0:
+            raise ConfigError(f"fluid.shifting_coeff = {self.shifting_coeff}: must be >= 0")
+        if self.reorder_every < 0:
+            raise ConfigError(f"fluid.reorder_every = {self.reorder_every}: must be >= 0 (0: never)")
+
+    @property
+    def h(self) -> float:
+        return self.h_factor * self.dx
+
+    @property
+    def volume(self) -> float:
+        return self.dx ** self.dim
+
+    @property
+    def mass(self) -> float:
+        return self.rho0 * self.volume
+
+    @property
+    def wall_layers(self) -> int:
+        """Wall particle layers that cover the kernel support 2h."""
+        return int(math.ceil(2.0 * self.h / self.dx))

@@ -1,0 +1,197 @@
+r"""Cell-linked-list neighbour search (counting sort), neighbour pairs in CSR form.
+
+Particles are binned into square (cubic) cells of side ``cell >= 2h`` over the bounding box of
+all particles. A counting sort gives ``cell_start`` (the first sorted slot of each cell) and
+``order`` (particle indices sorted by cell). Neighbours of particle i are the particles in the
+3^d cells around i's cell with r_ij < 2h, j != i.
+
+The result is a CSR list: ``start[i]:start[i+1]`` indexes ``nbr`` (j, sorted ascending), and
+the cached pair data ``W`` (kernel) and ``F`` ((dW/dr)/r), so that the SPH sweeps of one step
+read each pair's data once instead of re-evaluating the kernel. Two parallel passes (count, then
+fill); each row is insertion-sorted so the PPE matrix gets sorted column indices.
+
+Particles are periodically *reordered* by cell (see ``cell_order``) so that neighbours are
+near in memory: the sweeps then read contiguous rows of cells.
+"""
+import math
+
+import numpy as np
+
+from fluid.jit import njit, pjit, prange
+from fluid.kernels import w_and_f
+
+
+@njit
+def _grid(x, cell):
+    n, dim = x.shape
+    lo = np.empty(dim)
+    hi = np.empty(dim)
+    for d in range(dim):
+        lo[d] = x[0, d]
+        hi[d] = x[0, d]
+    for i in range(n):
+        for d in range(dim):
+            v = x[i, d]
+            if v < lo[d]:
+                lo[d] = v
+            if v > hi[d]:
+                hi[d] = v
+    ncell = np.empty(dim, np.int64)
+    for d in range(dim):
+        lo[d] -= 1e-9 + 1e-12 * abs(lo[d])
+        ncell[d] = max(1, int(math.floor((hi[d] - lo[d]) / cell)) + 1)
+    return lo, ncell
+
+
+@njit
+def _cell_ids(x, lo, ncell, cell):
+    n, dim = x.shape
+    cid = np.empty(n, np.int64)
+    for i in range(n):
+        c = 0
+        stride = 1
+        for d in range(dim):
+            k = int((x[i, d] - lo[d]) / cell)
+            if k < 0:
+                k = 0
+            if k >= ncell[d]:
+                k = ncell[d] - 1
+            c += k * stride
+            stride *= ncell[d]
+        cid[i] = c
+    return cid
+
+
+@njit
+def cell_sort(x, cell):
+    """Counting sort of particles by cell. Returns (lo, ncell, cid, cell_start, order)."""
+    lo, ncell = _grid(x, cell)
+    cid = _cell_ids(x, lo, ncell, cell)
+    total = 1
+    for d in range(ncell.shape[0]):
+        total *= ncell[d]
+    counts = np.zeros(total + 1, np.int64)
+    for i in range(cid.shape[0]):
+        counts[cid[i] + 1] += 1
+    for c in range(total):
+        counts[c + 1] += counts[c]
+    cell_start = counts.copy()
+    fill = counts[:-1].copy()
+    order = np.empty(cid.shape[0], np.int64)
+    for i in range(cid.shape[0]):
+        c = cid[i]
+        order[fill[c]] = i
+        fill[c] += 1
+    return lo, ncell, cid, cell_start, order
+
+
+@njit
+def cell_order(x, cell):
+    """A permutation that sorts particles by cell (for reordering the particle arrays)."""
+    return cell_sort(x, cell)[4]
+
+
+@pjit
+def _count(x, h2, lo, ncell, cell, cid, cell_start, order, count):
+    n, dim = x.shape
+    r2max = 4.0 * h2
+    for i in prange(n):
+        c = cid[i]
+        cx = c % ncell[0]
+        cy = (c // ncell[0]) % ncell[1] if dim > 1 else 0
+        cz = c // (ncell[0] * ncell[1]) if dim > 2 else 0
+        m = 0
+        for dz in range(-1, 2) if dim > 2 else range(0, 1):
+            kz = cz + dz
+            if kz < 0 or (dim > 2 and kz >= ncell[2]):
+                continue
+            for dy in range(-1, 2):
+                ky = cy + dy
+                if ky < 0 or ky >= ncell[1]:
+                    continue
+                kx0 = max(cx - 1, 0)
+                kx1 = min(cx + 1, ncell[0] - 1)
+                base = (kz * ncell[1] + ky) * ncell[0]
+                # cells kx0..kx1 of this row are contiguous in the sorted order
+                for s in range(cell_start[base + kx0], cell_start[base + kx1 + 1]):
+                    j = order[s]
+                    if j == i:
+                        continue
+                    r2 = 0.0
+                    for d in range(dim):
+                        t = x[i, d] - x[j, d]
+                        r2 += t * t
+                    if r2 < r2max:
+                        m += 1
+        count[i] = m
+
+
+@pjit
+def _fill(x, h, a, kind, lo, ncell, cell, cid, cell_start, order, start, nbr, W, F):
+    n, dim = x.shape
+    r2max = 4.0 * h * h
+    for i in prange(n):
+        c = cid[i]
+        cx = c % ncell[0]
+        cy = (c // ncell[0]) % ncell[1] if dim > 1 else 0
+        cz = c // (ncell[0] * ncell[1]) if dim > 2 else 0
+        m = start[i]
+        for dz in range(-1, 2) if dim > 2 else range(0, 1):
+            kz = cz + dz
+            if kz < 0 or (dim > 2 and kz >= ncell[2]):
+                continue
+            for dy in range(-1, 2):
+                ky = cy + dy
+                if ky < 0 or ky >= ncell[1]:
+                    continue
+                kx0 = max(cx - 1, 0)
+                kx1 = min(cx + 1, ncell[0] - 1)
+                base = (kz * ncell[1] + ky) * ncell[0]
+                for s in range(cell_start[base + kx0], cell_start[base + kx1 + 1]):
+                    j = order[s]
+                    if j == i:
+                        continue
+                    r2 = 0.0
+                    for d in range(dim):
+                        t = x[i, d] - x[j, d]
+                        r2 += t * t
+                    if r2 < r2max:
+                        w, f = w_and_f(kind, math.sqrt(r2), h, a)
+                        # insertion sort by j keeps every row ascending
+                        k = m
+                        while k > start[i] and nbr[k - 1] > j:
+                            nbr[k] = nbr[k - 1]
+                            W[k] = W[k - 1]
+                            F[k] = F[k - 1]
+                            k -= 1
+                        nbr[k] = j
+                        W[k] = w
+                        F[k] = f
+                        m += 1
+
+
+def build(x, h, kernel_kind, alpha_value, out=None):
+    """Neighbour pairs of all particles within 2h.
+
+    Returns ``(start, nbr, W, F)``: CSR row pointers (n+1,), neighbour indices (int32, each row
+    ascending), kernel values and F = (dW/dr)/r per pair. ``out`` (a dict) lets the caller reuse
+    the pair arrays between steps: they grow when needed and are never shrunk.
+    """
+    n = x.shape[0]
+    cell = 2.0 * h
+    lo, ncell, cid, cell_start, order = cell_sort(x, cell)
+    count = np.empty(n, np.int64)
+    _count(x, h * h, lo, ncell, cell, cid, cell_start, order, count)
+    start = np.zeros(n + 1, np.int64)
+    np.cumsum(count, out=start[1:])
+    npair = int(start[-1])
+    if out is None:
+        out = {}
+    if out.get("nbr") is None or out["nbr"].shape[0] < npair:
+        cap = int(npair * 1.25) + 16
+        out["nbr"] = np.empty(cap, np.int32)
+        out["W"] = np.empty(cap)
+        out["F"] = np.empty(cap)
+    nbr, W, F = out["nbr"], out["W"], out["F"]
+    _fill(x, h, alpha_value, kernel_kind, lo, ncell, cell, cid, cell_start, order, start, nbr, W, F)
+    return start, nbr[:npair], W[:npair], F[:npair]

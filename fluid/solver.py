@@ -1,0 +1,417 @@
+"""SMAC-SPH incompressible SPH solver (seed eqs. 1-8): the time-stepping object.
+
+One step (``SPHSolver.step``)::
+
+    neighbours (cell list)             -> pairs (j, W_ij, F_ij), rows ascending
+    wall pressure p_w (Adami)          <- p_n of the fluid
+    predictor (3)                      u* = u_n + dt(-grad p_n/rho + nu lap u_n + g)
+    free surface                       div r < threshold * d  ->  p_{n+1} = 0 there
+    PPE (6)-(8)                        A p' = b, A SPD (eq. 7), b from div u* (eq. 8 or the
+                                       consistent form); PETSc CG, warm start from last p'
+    corrector (4), pressure (5)        u_{n+1} = u* - dt/rho grad p',  p_{n+1} = p_n + p'
+    move                               x_{n+1} = x_n + dt u_{n+1} (+ shifting)
+
+Moving-boundary particles (kind MOVING) take positions and velocities from outside
+(``set_boundary_motion``) before a step: the wetted surface of an elastic structure. The
+pressure force of the fluid on every boundary particle is ``-p * area * normal`` and
+``boundary_force(name)`` sums it over a named boundary (the seed's force meter).
+"""
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+from petsc4py import PETSc
+
+from fluid import kernels, neighbors, sph
+from fluid.config import FluidConfig
+from fluid.geometry import FLUID, MOVING, WALL
+
+PHASES = ("neighbours", "predictor", "ppe_assembly", "ppe_solve", "corrector")
+
+
+def lattice_moment(kernel, h_over_dx, dim, which="moment"):
+    """M0 = -sum_j V F_ij x_ij,x^2 over a full square/cubic lattice (unit spacing): the factor by
+    which the uncorrected SPH gradient of a linear field is off on a regular lattice
+    (0.974 for Wendland C2 at h/dx = 1.3). The symmetric gradient is divided by it."""
+    a = kernels.alpha(kernel, h_over_dx, dim)
+    k = int(math.ceil(2 * h_over_dx)) + 1
+    axes = np.meshgrid(*[np.arange(-k, k + 1)] * dim, indexing="ij")
+    X = np.stack([ax.ravel() for ax in axes], axis=1).astype(float)
+    r = np.linalg.norm(X, axis=1)
+    W, F = np.array([kernels.w_and_f(kernel, ri, h_over_dx, a) for ri in r]).T
+    if which == "sum":  # the kernel sum sum_j V W_ij of a full lattice (1.0105 for the default)
+        return float(W.sum())
+    return float(-(F * X[:, 0] ** 2).sum())
+
+
+class FluidDivergence(RuntimeError):
+    """The fluid step diverged (NaN, PPE not converged, speed far past the expected scale)."""
+
+
+@dataclass
+class FluidState:
+    """Everything a step changes (``save_state``/``load_state``)."""
+    arrays: dict
+    t: float
+    step: int
+    dt: float
+    removed: int
+
+
+class SPHSolver:
+    PER_PARTICLE = ("x", "v", "p", "pc", "kind", "tag", "area", "normal", "pid", "v_prev")
+
+    def __init__(self, cfg: FluidConfig, scene: dict, domain=None):
+        self.cfg = cfg
+        self.dim = cfg.dim
+        self.dx = cfg.dx
+        self.h = cfg.h
+        self.V = cfg.volume
+        self.kernel = kernels.KERNELS[cfg.kernel]
+        self.alpha = kernels.alpha(self.kernel, self.h, self.dim)
+        self.W0 = kernels.w_and_f(self.kernel, 0.0, self.h, self.alpha)[0]
+        self.w_dx = kernels.w_and_f(self.kernel, self.dx, self.h, self.alpha)[0]
+        self.g = np.asarray(cfg.gravity, float)
+        self.gscale = 1.0 / lattice_moment(self.kernel, self.h / self.dx, self.dim)
+        self.lattice_density = lattice_moment(self.kernel, self.h / self.dx, self.dim, "sum")
+        x = np.ascontiguousarray(scene["x"], float)
+        if x.ndim != 2 or x.shape[1] != self.dim:
+            raise ValueError(f"scene positions have shape {x.shape}; expected (n, {self.dim})")
+        n = x.shape[0]
+        self.boundaries = list(scene.get("boundaries", []))
+        self.x = x
+        self.v = np.zeros_like(x)
+        self.p = np.zeros(n)
+        self.pc = np.zeros(n)          # last pressure correction p' (warm start)
+        self.kind = np.ascontiguousarray(scene["kind"], np.int8)
+        self.tag = np.ascontiguousarray(scene["tag"], np.int32)
+        self.area = np.ascontiguousarray(scene["area"], float)
+        self.normal = np.ascontiguousarray(scene["normal"], float)
+        self.pid = np.arange(n, dtype=np.int64)
+        self.v_prev = np.zeros_like(x)
+        if "v" in scene:
+            self.v[:] = scene["v"]
+        if not np.any(self.kind == FLUID):
+            raise ValueError("the scene has no fluid particles")
+        if domain is None:
+            lo = x.min(axis=0) - 10 * self.dx
+            hi = x.max(axis=0) + 10 * self.dx
+            hi[-1] = x[:, -1].max() + max(1.0, x[:, -1].ptp())  # room for splashes
+            domain = (lo, hi)
+        self.domain = (np.asarray(domain[0], float), np.asarray(domain[1], float))
+        self.t = 0.0
+        self.step_count = 0
+        self.dt = cfg.dt
+        self.removed = 0
+        self.warnings: list[str] = []
+        self._warned = set()
+        self.timings = {k: 0.0 for k in PHASES}
+        self.ppe_iterations = 0
+        self.last_ppe_iterations = 0
+        self._pairs = {}
+        self._bidx: dict[str, np.ndarray] = {}
+        self._ksp = self._make_ksp()
+        self.n_surface = 0
+        self._check_dt_limits(cfg.expected_speed)
+        self._refresh_neighbours()
+        self._update_wall_pressure()
+
+    # --- set-up -----------------------------------------------------------------------------
+    def _make_ksp(self):
+        c = self.cfg.ppe
+        ksp = PETSc.KSP().create(comm=PETSc.COMM_SELF)
+        ksp.setOptionsPrefix(c.prefix)
+        ksp.setType(c.ksp)
+        ksp.getPC().setType(c.pc)
+        if c.pc == "hypre":
+            ksp.getPC().setHYPREType("boomeramg")
+        ksp.setTolerances(rtol=c.rtol, atol=c.atol, max_it=c.max_it)
+        ksp.setInitialGuessNonzero(c.warm_start)
+        ksp.setNormType(PETSc.KSP.NormType.UNPRECONDITIONED if c.ksp == "cg" else
+                        PETSc.KSP.NormType.DEFAULT)
+        ksp.setFromOptions()  # users may override with -fluid_ppe_... options
+        return ksp
+
+    def _warn(self, key, msg):
+        if key not in self._warned:
+            self._warned.add(key)
+            self.warnings.append(msg)
+            warnings.warn(msg, RuntimeWarning, stacklevel=3)
+
+    def dt_limits(self, speed: float) -> dict:
+        """CFL, viscous and body-force limits on dt for a velocity scale ``speed``."""
+        lim = {}
+        if speed > 0:
+            lim["cfl"] = self.cfg.cfl * self.h / speed
+        if self.cfg.nu > 0:
+            lim["viscous"] = 0.125 * self.h ** 2 / self.cfg.nu
+        gnorm = float(np.linalg.norm(self.g))
+        if gnorm > 0:
+            lim["force"] = 0.25 * math.sqrt(self.h / gnorm)
+        return lim
+
+    def _check_dt_limits(self, speed):
+        if self.cfg.dt_mode != "fixed":
+            return
+        for name, lim in self.dt_limits(speed).items():
+            if self.dt > lim:
+                self._warn(f"dt-{name}",
+                           f"fixed dt = {self.dt:g} s breaks the {name} limit {lim:.3g} s "
+                           f"(speed scale {speed:.3g} m/s, h = {self.h:.3g} m)")
+
+    # --- neighbours and reordering ----------------------------------------------------------
+    def _refresh_neighbours(self):
+        self.start, self.nbr, self.W, self.F = neighbors.build(
+            self.x, self.h, self.kernel, self.alpha, self._pairs)
+
+    def _reorder(self):
+        order = neighbors.cell_order(self.x, 2.0 * self.h)
+        for name in self.PER_PARTICLE:
+            setattr(self, name, np.ascontiguousarray(getattr(self, name)[order]))
+        self._bidx.clear()
+
+    def _remove_escaped(self):
+        lo, hi = self.domain
+        out = (self.kind == FLUID) & (np.any(self.x < lo, axis=1) | np.any(self.x > hi, axis=1)
+                                      | ~np.all(np.isfinite(self.x), axis=1))
+        k = int(out.sum())
+        if k:
+            keep = ~out
+            for name in self.PER_PARTICLE:
+                setattr(self, name, np.ascontiguousarray(getattr(self, name)[keep]))
+            self.removed += k
+            self._bidx.clear()
+
+    # --- coupling surface -------------------------------------------------------------------
+    def boundary_indices(self, name: str) -> np.ndarray:
+        """Current array indices of boundary ``name``'s particles, in a fixed order
+        (ascending original particle id), valid until the next reorder."""
+        idx = self._bidx.get(name)
+        if idx is None:
+            if name not in self.boundaries:
+                raise KeyError(f"no boundary named {name!r}; boundaries: {self.boundaries}")
+            tag = self.boundaries.index(name)
+            sel = np.nonzero((self.tag == tag) & (self.kind != FLUID))[0]
+            idx = sel[np.argsort(self.pid[sel], kind="stable")]
+            self._bidx[name] = idx
+        return idx
+
+    def boundary_positions(self, name: str) -> np.ndarray:
+        return self.x[self.boundary_indices(name)].copy()
+
+    def boundary_areas(self, name: str) -> np.ndarray:
+        return self.area[self.boundary_indices(name)].copy()
+
+    def boundary_normals(self, name: str) -> np.ndarray:
+        return self.normal[self.boundary_indices(name)].copy()
+
+    def set_boundary_motion(self, name: str, x: np.ndarray, v: np.ndarray, normals=None):
+        """Positions and velocities of boundary ``name``'s particles for the next step."""
+        idx = self.boundary_indices(name)
+        if np.any(self.kind[idx] != MOVING):
+            raise ValueError(f"boundary {name!r} is not a moving boundary")
+        x = np.asarray(x, float)
+        v = np.asarray(v, float)
+        if x.shape != (idx.size, self.dim) or v.shape != (idx.size, self.dim):
+            raise ValueError(f"boundary {name!r}: expected arrays of shape {(idx.size, self.dim)}, "
+                             f"got {x.shape} and {v.shape}")
+        self.x[idx] = x
+        self.v[idx] = v
+        if normals is not None:
+            self.normal[idx] = normals
+
+    def boundary_forces(self, name: str) -> np.ndarray:
+        """Pressure force of the fluid on each particle of boundary ``name`` (n, dim):
+        p * area * (outward normal of the fluid) = -p * area * normal."""
+        idx = self.boundary_indices(name)
+        return -(self.p[idx] * self.area[idx])[:, None] * self.normal[idx]
+
+    def boundary_force(self, name: str) -> np.ndarray:
+        """The force meter: total pressure force on boundary ``name`` (N/m in 2-D)."""
+        return self.boundary_forces(name).sum(axis=0)
+
+    # --- state --------------------------------------------------------------------------------
+    def save_state(self) -> FluidState:
+        return FluidState({k: getattr(self, k).copy() for k in self.PER_PARTICLE},
+                          self.t, self.step_count, self.dt, self.removed)
+
+    def load_state(self, s: FluidState) -> None:
+        for k, a in s.arrays.items():
+            setattr(self, k, a.copy())
+        self.t, self.step_count, self.dt, self.removed = s.t, s.step, s.dt, s.removed
+        self._bidx.clear()
+        self._refresh_neighbours()
+        self._update_wall_pressure()
+
+    # --- the step -------------------------------------------------------------------------------
+    def _update_wall_pressure(self):
+        acc_w = (self.v - self.v_prev) / self.dt
+        if not hasattr(self, "_wet") or self._wet.shape[0] != self.x.shape[0]:
+            self._wet = np.zeros(self.x.shape[0])
+        sph.wall_pressure(self.x, self.p, self.kind, acc_w, self.start, self.nbr, self.W,
+                          self.g, self.cfg.rho0, self.p, self._wet)
+
+    def _choose_dt(self):
+        if self.cfg.dt_mode == "adaptive":
+            vmax, _ = sph.max_speed(self.v, self.kind)
+            lim = self.dt_limits(max(vmax, 1e-12))
+            self.dt = min([self.cfg.dt_max] + list(lim.values()))
+        else:
+            vmax, _ = sph.max_speed(self.v, self.kind)
+            lim = self.cfg.cfl * self.h / vmax if vmax > 0 else math.inf
+            if self.dt > lim:
+                self._warn("dt-cfl-run", f"t = {self.t:.4g} s: fixed dt = {self.dt:g} s exceeds the "
+                           f"CFL limit {lim:.3g} s (max speed {vmax:.3g} m/s)")
+
+    def step(self) -> None:
+        """Advance one time step of ``self.dt`` (adaptive: chosen first)."""
+        cfg = self.cfg
+        tm = self.timings
+        t0 = time.perf_counter()
+        if cfg.reorder_every and self.step_count % cfg.reorder_every == 0:
+            self._reorder()
+        self._refresh_neighbours()
+        self._choose_dt()
+        dt = self.dt
+        self._update_wall_pressure()
+        n = self.x.shape[0]
+        t1 = time.perf_counter()
+        tm["neighbours"] += t1 - t0
+
+        vstar = np.empty_like(self.v)
+        divr = np.empty(n)
+        L = np.zeros((n, self.dim, self.dim))
+        L[:] = np.eye(self.dim)
+        rho = np.empty(n)
+        gradC = np.zeros((n, self.dim))
+        eta2 = 0.01 * self.h * self.h
+        incremental = cfg.pressure_scheme == "incremental"
+        if not incremental:
+            self.p[:] = 0.0  # projection: the PPE solves for the whole p_{n+1}
+        sph.predictor(self.x, self.v, self.p, self.kind, self.start, self.nbr, self.W, self.F,
+                      self.V, cfg.rho0, cfg.nu, eta2, self.g, dt, self.w_dx, self.W0,
+                      cfg.gradient == "corrected", self.gscale, vstar, divr, L, rho, gradC)
+        t2 = time.perf_counter()
+        tm["predictor"] += t2 - t1
+
+        row_of = np.empty(n, np.int64)
+        surface, nrow = sph.classify(self.kind, divr, cfg.surface_threshold * self.dim, self._wet,
+                                     row_of)
+        self.n_surface = int(surface.sum())
+        self.surface = surface
+        div = np.empty(n)
+        form = {"corrected": 0, "difference": 1, "printed": 2}[cfg.divergence]
+        sph.divergence(self.x, vstar, self.kind, row_of, self.start, self.nbr, self.F, L, self.V, form, div)
+        self.div = div
+        counts = np.empty(nrow, np.int64)
+        sph.ppe_count(self.kind, row_of, self.start, self.nbr, counts)
+        indptr = np.zeros(nrow + 1, PETSc.IntType)
+        np.cumsum(counts, out=indptr[1:])
+        nnz = int(indptr[-1])
+        indices = np.empty(nnz, PETSc.IntType)
+        data = np.empty(nnz)
+        b = np.empty(nrow)
+        scale = np.ones(n)
+        sph.ppe_fill(self.x, self.p, self.kind, row_of, self.start, self.nbr, self.F, self.V,
+                     cfg.rho0, dt, div, rho / self.lattice_density, cfg.density_relaxation, cfg.laplacian == "normalised",
+                     indptr, indices, data, b, scale)
+        t3 = time.perf_counter()
+        tm["ppe_assembly"] += t3 - t2
+
+        fluid = self.kind == FLUID
+        pc = np.zeros(n)
+        fs = fluid & surface
+        pc[fs] = self._surface_pressure(fs, gradC, dt) - self.p[fs]
+        if nrow:
+            rows = row_of >= 0
+            sol = np.ascontiguousarray(self.pc[rows]) if cfg.ppe.warm_start else np.zeros(nrow)
+            A = PETSc.Mat().createAIJWithArrays((nrow, nrow), (indptr, indices, data),
+                                               comm=PETSc.COMM_SELF)
+            bv = PETSc.Vec().createWithArray(b, comm=PETSc.COMM_SELF)
+            xv = PETSc.Vec().createWithArray(sol, comm=PETSc.COMM_SELF)
+            if nrow != getattr(self, "_ksp_rows", nrow):
+                self._ksp.reset()  # PETSc cannot change operator sizes in place
+            self._ksp_rows = nrow
+            self._ksp.setOperators(A)
+            self._ksp.solve(bv, xv)
+            reason = self._ksp.getConvergedReason()
+            its = self._ksp.getIterationNumber()
+            self.last_ppe_iterations = its
+            self.ppe_iterations += its
+            A.destroy(); bv.destroy(); xv.destroy()
+            if reason < 0:
+                raise FluidDivergence(
+                    f"PPE did not converge at step {self.step_count + 1}, t = {self.t + dt:.5g} s: "
+                    f"KSP reason {reason} after {its} iterations "
+                    f"(residual {self._ksp.getResidualNorm():.3g}, {nrow} unknowns)")
+            pc[rows] = sol
+        t4 = time.perf_counter()
+        tm["ppe_solve"] += t4 - t3
+
+        xnew = self.x.copy()
+        vnew = self.v.copy()
+        sph.corrector(self.x, self.v, vstar, self.p, pc, self.kind, row_of, surface, self.start,
+                      self.nbr, self.F, L, self.V, cfg.rho0, dt, self.h,
+                      cfg.gradient == "corrected", self.gscale, cfg.clamp_negative, gradC,
+                      cfg.shifting_coeff if cfg.shifting == "fickian" else 0.0, self.dx,
+                      xnew, vnew)
+        self.pc = pc
+        self.v_prev = self.v
+        self.v = vnew
+        self.x = xnew
+        self.t += dt
+        self.step_count += 1
+        self._check_health()
+        self._remove_escaped()
+        # wall pressure for p_{n+1} with the current pairs (exact again after the next search)
+        if self.x.shape[0] == self.start.shape[0] - 1:
+            self._update_wall_pressure()
+        tm["corrector"] += time.perf_counter() - t4
+
+    def _surface_pressure(self, fs, gradC, dt):
+        """Dirichlet value at free-surface particles. ``"zero"``: p = 0 at the particle.
+        ``"half-spacing"``: p = 0 on the free surface, which lies dx/2 beyond the particle along
+        the outward normal n = -grad C/|grad C|, so p_s = -rho0 g.n dx/2 (>= 0): the hydrostatic
+        part of the normal pressure gradient. (Adding the particle's own acceleration,
+        rho0 (a - g).n dx/2, feeds back on itself and was measured to blow up.)"""
+        if self.cfg.surface_pressure == "zero":
+            return 0.0
+        gc = gradC[fs]
+        norm = np.linalg.norm(gc, axis=1)
+        nrm = -gc / np.where(norm > 0, norm, 1.0)[:, None]
+        ps = -self.cfg.rho0 * (nrm @ self.g) * 0.5 * self.dx
+        return np.where(norm > 0, np.maximum(ps, 0.0), 0.0)
+
+    def _check_health(self):
+        vmax, arg = sph.max_speed(self.v, self.kind)
+        bad = not math.isfinite(vmax) or not np.all(np.isfinite(self.p[self.kind == FLUID]))
+        limit = self.cfg.speed_limit_factor * self.cfg.expected_speed
+        if bad or (limit > 0 and vmax > limit):
+            where = self.x[arg] if arg >= 0 else None
+            what = "NaN in velocity or pressure" if bad else \
+                f"speed {vmax:.3g} m/s is more than {self.cfg.speed_limit_factor:g}x the expected " \
+                f"{self.cfg.expected_speed:.3g} m/s"
+            raise FluidDivergence(f"fluid diverged at step {self.step_count}, t = {self.t:.5g} s: "
+                                  f"{what} (particle at {np.array2string(where, precision=4)})")
+
+    # --- measuring -------------------------------------------------------------------------------
+    def pressure_at(self, points) -> np.ndarray:
+        """Shepard-interpolated pressure at points (NaN where dry)."""
+        pts = np.ascontiguousarray(np.asarray(points, float).reshape(-1, self.dim))
+        return sph.shepard(pts, self.x, self.p, self.kind, self.h, self.kernel, self.alpha,
+                           self.V, 0.25)
+
+    @property
+    def n_particles(self) -> int:
+        return self.x.shape[0]
+
+    @property
+    def n_fluid(self) -> int:
+        return int(np.count_nonzero(self.kind == FLUID))
+
+    def finalize(self):
+        self._ksp.destroy()

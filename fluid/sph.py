@@ -1,0 +1,358 @@
+r"""The SMAC-SPH sweeps: pure Numba kernels over the cached neighbour pairs.
+
+Notation: V = m/rho0 = dx^d (particle volume), x_ij = x_i - x_j, r = |x_ij|,
+grad_i W_ij = F_ij x_ij with F = (dW/dr)/r <= 0 (``fluid.kernels``). Kinds: 0 fluid,
+1 fixed wall, 2 moving boundary. One step (seed eqs. 3-5) calls, in order:
+
+``wall_pressure``  Adami et al. (2012) wall pressure from the fluid around each wall particle::
+
+        p_w = [ sum_f p_f W_wf + rho0 (g - a_w) . sum_f (x_w - x_f) W_wf ] / sum_f W_wf
+
+    (hydrostatic extrapolation into the wall; a_w the wall's acceleration).
+
+``predictor``  eq. (3), u* = u + dt ( -grad p_n / rho + nu lap u + g ), with the symmetric
+    (momentum-conserving) gradient  grad p_i / rho = sum_j V_j (p_i + p_j)/rho0 F_ij x_ij
+    and Morris' viscous term  nu lap u_i = sum_j V_j 2 nu F_ij r^2/(r^2 + eta^2) (u_i - u_j)
+    (walls take part with their own velocity: no slip). It also returns per particle
+    the position divergence div r_i = -sum_j V_j F_ij r^2 (= d for a full support; below
+    ``threshold * d`` a particle is a free-surface particle), the kernel-gradient correction
+    L_i = M_i^{-1}, M_i = -sum_j V_j F_ij x_ij (x) x_ij (exact gradients of linear fields),
+    the kernel-sum density rho_i = rho0 V sum_j W_ij, and the shifting gradient grad C_i.
+
+``ppe_count`` / ``ppe_fill``  eqs. (6)-(7): for every interior fluid particle (free-surface
+    particles are Dirichlet rows, p_{n+1} = 0, so p' = -p_n there)::
+
+        -lap p'_i = sum_j a_ij (p'_i - p'_j),  a_ij = -2 V_j F_ij  (> 0, symmetric)
+
+    over fluid neighbours; wall neighbours mirror the fluid particle (p'_w = p'_i: the
+    homogeneous Neumann condition), so they drop out and the matrix stays symmetric positive
+    definite. Right side: -(rho0/dt) S_i div u*_i - alpha (rho0 - rho_i)/dt^2 S_i + Dirichlet
+    terms, with S_i = sum_j a_ij r_ij^2 / (2d) for the "normalised" Laplacian (1 for "seed").
+
+``corrector``  eqs. (4)-(5): u = u* - dt/rho0 grad p' (symmetric form, walls mirrored),
+    p_{n+1} = p_n + p', then the move x_{n+1} = x_n + dt u_{n+1} + dr_shift, with Lind et al.'s
+    (2012) Fickian shifting dr = -A h |u| dt grad C, only tangential near a free surface.
+"""
+import math
+
+import numpy as np
+
+from fluid.jit import njit, pjit, prange
+from fluid.kernels import w_and_f
+
+
+@pjit
+def wall_pressure(x, p, kind, acc_w, start, nbr, W, g, rho0, out_p, out_wet):
+    """Adami wall pressure for every non-fluid particle; ``out_wet`` = sum_f W_wf."""
+    n, dim = x.shape
+    for i in prange(n):
+        if kind[i] == 0:
+            continue
+        num = 0.0
+        den = 0.0
+        ga = np.empty(dim)
+        for d in range(dim):
+            ga[d] = g[d] - acc_w[i, d]
+        for k in range(start[i], start[i + 1]):
+            j = nbr[k]
+            if kind[j] != 0:
+                continue
+            w = W[k]
+            s = 0.0
+            for d in range(dim):
+                s += ga[d] * (x[i, d] - x[j, d])
+            num += (p[j] + rho0 * s) * w
+            den += w
+        out_p[i] = max(num / den, 0.0) if den > 0.0 else 0.0
+        out_wet[i] = den
+
+
+@pjit
+def predictor(x, v, p, kind, start, nbr, W, F, V, rho0, nu, eta2, g, dt, w_dx, W0, correct, gscale,
+              vstar, divr, L, rho, gradC):
+    """Eq. (3) and the per-particle geometry (see module docstring)."""
+    n, dim = x.shape
+    for i in prange(n):
+        if kind[i] != 0:
+            for d in range(dim):
+                vstar[i, d] = v[i, d]
+            continue
+        acc = np.zeros(dim)
+        accp = np.zeros(dim)
+        M = np.zeros((dim, dim))
+        gc = np.zeros(dim)
+        dr = 0.0
+        ws = W0
+        for k in range(start[i], start[i + 1]):
+            j = nbr[k]
+            f = F[k]
+            r2 = 0.0
+            xij = np.empty(dim)
+            for d in range(dim):
+                xij[d] = x[i, d] - x[j, d]
+                r2 += xij[d] * xij[d]
+            pp = V * (p[i] + p[j]) / rho0 * f
+            visc = V * 2.0 * nu * f * r2 / (r2 + eta2)
+            t = W[k] / w_dx
+            t2 = t * t
+            shift = V * f * (1.0 + 0.2 * t2 * t2)
+            for d in range(dim):
+                accp[d] -= pp * xij[d]
+                acc[d] += visc * (v[i, d] - v[j, d])
+                gc[d] += shift * xij[d]
+                for e in range(dim):
+                    M[d, e] -= V * f * xij[d] * xij[e]
+            dr -= V * f * r2
+            ws += W[k]
+        divr[i] = dr
+        rho[i] = rho0 * V * ws
+        # L = M^-1 where M is well conditioned, else identity
+        if dim == 2:
+            det = M[0, 0] * M[1, 1] - M[0, 1] * M[1, 0]
+            if abs(det) > 0.05:
+                L[i, 0, 0] = M[1, 1] / det
+                L[i, 1, 1] = M[0, 0] / det
+                L[i, 0, 1] = -M[0, 1] / det
+                L[i, 1, 0] = -M[1, 0] / det
+            else:
+                L[i, 0, 0] = 1.0
+                L[i, 1, 1] = 1.0
+                L[i, 0, 1] = 0.0
+                L[i, 1, 0] = 0.0
+        else:
+            det = np.linalg.det(M)
+            if abs(det) > 0.01:
+                L[i] = np.linalg.inv(M)
+            else:
+                L[i] = np.eye(dim)
+        # the pressure gradient, with the kernel-gradient correction when asked (correct=1)
+        for d in range(dim):
+            gp = accp[d] * gscale
+            if correct:
+                gp = 0.0
+                for e in range(dim):
+                    gp += L[i, d, e] * accp[e]
+            vstar[i, d] = v[i, d] + dt * (gp + acc[d] + g[d])
+            gradC[i, d] = gc[d]
+
+
+@njit
+def classify(kind, divr, threshold_divr, wet, row_of):
+    """Free-surface flags and PPE row numbers (-1: not an unknown). Unknowns are the interior
+    fluid particles and the *wet* wall particles (a fluid particle within their support).
+    Returns (surface, nrow)."""
+    n = kind.shape[0]
+    nrow = 0
+    surface = np.zeros(n, np.bool_)
+    for i in range(n):
+        if kind[i] == 0:
+            if divr[i] < threshold_divr:
+                surface[i] = True
+                row_of[i] = -1
+            else:
+                row_of[i] = nrow
+                nrow += 1
+        elif wet[i] > 0.0:
+            row_of[i] = nrow
+            nrow += 1
+        else:
+            row_of[i] = -1
+    return surface, nrow
+
+
+@pjit
+def divergence(x, vstar, kind, row_of, start, nbr, F, L, V, form, out):
+    """div u*_i for the PPE rows: form 0 corrected, 1 difference, 2 printed (eq. 8); wall rows
+    always take the difference form (their u* is the wall velocity)."""
+    n, dim = x.shape
+    for i in prange(n):
+        if row_of[i] < 0:
+            out[i] = 0.0
+            continue
+        f_i = form if kind[i] == 0 else 1
+        acc = 0.0
+        for k in range(start[i], start[i + 1]):
+            j = nbr[k]
+            f = F[k]
+            if f_i == 2:
+                for d in range(dim):
+                    acc += V * (vstar[i, d] + vstar[j, d]) * f * (x[i, d] - x[j, d])
+            elif f_i == 1:
+                for d in range(dim):
+                    acc += V * (vstar[j, d] - vstar[i, d]) * f * (x[i, d] - x[j, d])
+            else:
+                for d in range(dim):
+                    gd = 0.0
+                    for e in range(dim):
+                        gd += L[i, d, e] * (x[i, e] - x[j, e])
+                    acc += V * (vstar[j, d] - vstar[i, d]) * f * gd
+        out[i] = acc
+
+
+@pjit
+def ppe_count(kind, row_of, start, nbr, counts):
+    n = kind.shape[0]
+    for i in prange(n):
+        r = row_of[i]
+        if r < 0:
+            continue
+        c = 1
+        for k in range(start[i], start[i + 1]):
+            if row_of[nbr[k]] >= 0:
+                c += 1
+        counts[r] = c
+
+
+@pjit
+def ppe_fill(x, p, kind, row_of, start, nbr, F, V, rho0, dt, div, rho, alpha, normalise,
+             indptr, indices, data, b, scale):
+    """Rows of the SPD system A p' = b (module docstring)."""
+    n, dim = x.shape
+    for i in prange(n):
+        r = row_of[i]
+        if r < 0:
+            continue
+        diag = 0.0
+        lat = 0.0
+        rhs_d = 0.0
+        pos = indptr[r]
+        diag_pos = -1
+        for k in range(start[i], start[i + 1]):
+            j = nbr[k]
+            r2 = 0.0
+            for d in range(dim):
+                t = x[i, d] - x[j, d]
+                r2 += t * t
+            a = -2.0 * V * F[k]
+            lat += a * r2
+            rj = row_of[j]
+            if rj < 0 and kind[j] != 0:
+                continue  # dry wall: no fluid around it, it drops out (Neumann)
+            diag += a
+            if rj >= 0:
+                if diag_pos < 0 and j > i:
+                    diag_pos = pos
+                    pos += 1
+                indices[pos] = rj
+                data[pos] = -a
+                pos += 1
+            else:
+                rhs_d += a * (-p[j])  # Dirichlet: p'_j = -p_j (p_{n+1} = 0 at the surface)
+        if diag_pos < 0:
+            diag_pos = pos
+        indices[diag_pos] = r
+        data[diag_pos] = diag
+        s = 1.0
+        if normalise:
+            s = lat / (2.0 * dim) if lat > 0.0 else 1.0
+        scale[i] = s
+        src = (rho0 / dt) * div[i]
+        if kind[i] == 0 and rho[i] > rho0:
+            # density-invariance (Asai et al. 2012), one-sided: only compaction is an error;
+            # a low kernel-sum density near the free surface is truncation, not expansion
+            src += alpha * (rho0 - rho[i]) / (dt * dt)
+        b[r] = -s * src + rhs_d
+
+
+@pjit
+def corrector(x, v, vstar, p, pc, kind, row_of, surface, start, nbr, F, L, V, rho0, dt, h, correct, gscale, clamp,
+              gradC, shift_coeff, dx, xnew, vnew):
+    """Eq. (4)-(5) and the move; only fluid particles change here."""
+    n, dim = x.shape
+    for i in prange(n):
+        if kind[i] != 0:
+            continue
+        grad = np.zeros(dim)
+        near_surface = surface[i]
+        for k in range(start[i], start[i + 1]):
+            j = nbr[k]
+            pj = pc[j] if (kind[j] == 0 or row_of[j] >= 0) else pc[i]
+            if kind[j] == 0 and surface[j]:
+                near_surface = True
+            s = V * (pc[i] + pj) * F[k]
+            for d in range(dim):
+                grad[d] += s * (x[i, d] - x[j, d])
+        if correct:
+            gl = np.zeros(dim)
+            for d in range(dim):
+                for e in range(dim):
+                    gl[d] += L[i, d, e] * grad[e]
+            grad = gl
+        else:
+            for d in range(dim):
+                grad[d] *= gscale
+        speed2 = 0.0
+        for d in range(dim):
+            vnew[i, d] = vstar[i, d] - dt / rho0 * grad[d]
+            speed2 += vnew[i, d] * vnew[i, d]
+        p[i] = p[i] + pc[i]
+        if clamp and p[i] < 0.0:
+            p[i] = 0.0
+        # Fickian shifting (Lind et al. 2012), tangential only near the free surface
+        dr = np.zeros(dim)
+        if shift_coeff > 0.0:
+            D = shift_coeff * h * math.sqrt(speed2) * dt
+            gn = 0.0
+            for d in range(dim):
+                dr[d] = -D * gradC[i, d]
+                gn += gradC[i, d] * gradC[i, d]
+            if near_surface and gn > 0.0:
+                gn = math.sqrt(gn)
+                dot = 0.0
+                for d in range(dim):
+                    dot += dr[d] * gradC[i, d] / gn
+                for d in range(dim):
+                    dr[d] -= dot * gradC[i, d] / gn
+            m = 0.0
+            for d in range(dim):
+                m += dr[d] * dr[d]
+            m = math.sqrt(m)
+            if m > 0.1 * dx:
+                for d in range(dim):
+                    dr[d] *= 0.1 * dx / m
+        for d in range(dim):
+            xnew[i, d] = x[i, d] + dt * vnew[i, d] + dr[d]
+
+
+@njit
+def max_speed(v, kind):
+    m = 0.0
+    arg = -1
+    for i in range(v.shape[0]):
+        if kind[i] != 0:
+            continue
+        s = 0.0
+        for d in range(v.shape[1]):
+            s += v[i, d] * v[i, d]
+        if not (s <= m):  # also catches NaN
+            m = s
+            arg = i
+            if s != s:
+                break
+    return math.sqrt(m), arg
+
+
+@njit
+def shepard(points, x, p, kind, h, kind_w, a, V, min_wet):
+    """Pressure at points: sum_j p_j V W / sum_j V W over fluid and wall particles; NaN where
+    the fluid kernel sum V sum_f W is below ``min_wet`` (a dry gauge)."""
+    out = np.empty(points.shape[0])
+    r2max = 4.0 * h * h
+    for g in range(points.shape[0]):
+        num = 0.0
+        den = 0.0
+        wet = 0.0
+        for j in range(x.shape[0]):
+            r2 = 0.0
+            for d in range(x.shape[1]):
+                t = points[g, d] - x[j, d]
+                r2 += t * t
+            if r2 >= r2max:
+                continue
+            w, f = w_and_f(kind_w, math.sqrt(r2), h, a)
+            num += p[j] * V * w
+            den += V * w
+            if kind[j] == 0:
+                wet += V * w
+        out[g] = num / den if wet >= min_wet and den > 0.0 else np.nan
+    return out

@@ -1,0 +1,308 @@
+"""Coupling schemes with fake participants: config, each scheme, energy, Aitken, faults."""
+from __future__ import annotations
+
+import subprocess
+import sys
+import warnings
+
+import numpy as np
+import pytest
+
+from coupling import (AnalyticFluid, CouplingConfig, CouplingError, CouplingWarning,
+                      FluidParticipant, NearestSurfaceMap, PrescribedSolid, SolidParticipant,
+                      SpringSolid, check_interface, load_config, make_scheme, scheme_from_cli)
+from workflows.config import ConfigError
+
+
+def wall(m=11, L=0.1, x=0.3):
+    nodes = np.c_[np.full(m, x), np.linspace(0.0, L, m)]
+    return nodes, np.c_[np.arange(m - 1), np.arange(1, m)]
+
+
+def particles(dx=0.005, L=0.1, x=0.3, layers=2):
+    y = np.arange(dx / 2, L, dx)
+    return np.concatenate([np.c_[np.full(y.size, x + (j + 0.5) * dx), y] for j in range(layers)])
+
+
+def hydro(t, p):  # a pressure-like load pushing +x, growing in time, only on the first layer
+    return np.c_[1e3 * (0.1 - p[:, 1]) * min(1.0, 50 * t), 0.0 * p[:, 1]]
+
+
+def cfg(**kw):
+    return load_config(kw)
+
+
+# -- config --------------------------------------------------------------------------------------
+
+def test_config_defaults_and_hyphenated_keys():
+    c = CouplingConfig()
+    assert (c.acceleration, c.initial_relaxation, c.max_iterations, c.convergence) == ("aitken", 0.5, 20, 1e-4)
+    assert (c.window, c.subcycle, c.transport, c.solid_ranks, c.peer_timeout_s, c.interface_tolerance) \
+        == (1, 1, "inprocess", 1, 10.0, 1.0)
+    c = load_config({"scheme": "serial-explicit", "max-iterations": 7, "on-no-convergence": "continue",
+                     "initial-relaxation": 0.3})
+    assert (c.scheme, c.max_iterations, c.on_no_convergence, c.initial_relaxation) == \
+        ("serial-explicit", 7, "continue", 0.3)
+    assert [scheme_from_cli(f) for f in ("none", "one-way", "explicit", "implicit")] == \
+        ["none", "one-way", "serial-explicit", "serial-implicit"]
+
+
+@pytest.mark.parametrize("table,word", [
+    ({"scheme": "parallel-implicit"}, "allowed values"),
+    ({"acceleration": "iqn-ils"}, "acceleration"),
+    ({"max-iterations": 0}, "max_iterations"),
+    ({"convergence": 2.0}, "convergence"),
+    ({"initial_relaxation": 0.0}, "initial_relaxation"),
+    ({"window": 0}, "window"),
+    ({"solid_ranks": 2}, "transport"),
+    ({"bogus": 1}, "unknown key 'coupling.bogus'"),
+    ({"max-iterations": 3, "max_iterations": 4}, "given twice"),
+])
+def test_config_rejects_bad_values(table, word):
+    with pytest.raises(ConfigError, match=word):
+        load_config(table)
+    with pytest.raises(ConfigError):
+        scheme_from_cli("bogus")
+
+
+# -- schemes ----------------------------------------------------------------------------------
+
+def test_fluid_only_and_one_way_conserve_force_and_keep_wall_fixed():
+    nodes, facets = wall()
+    pts = particles()
+    fl = AnalyticFluid(pts, hydro, dt=1e-3)
+    s = make_scheme(cfg(scheme="none"), fl)
+    s.run(windows=3)
+    assert fl.steps == 3 and s.reports[-1].t == pytest.approx(3e-3, rel=1e-15)
+    fl = AnalyticFluid(pts, hydro, dt=1e-3)
+    so = PrescribedSolid(nodes, facets, lambda t, X: (np.c_[0.01 * t + 0 * X[:, 0], 0 * X[:, 0]],
+                                                       np.c_[0.01 + 0 * X[:, 0], 0 * X[:, 0]]))
+    s = make_scheme(cfg(scheme="one-way", subcycle=2), fl, so)
+    s.run(windows=4)
+    assert np.all(fl._u == 0.0)                        # the fluid sees a fixed wall
+    assert so.steps == 8                                # sub-cycled
+    for i, F in enumerate(so.forces[1::2]):
+        Fp = hydro((i + 1) * 1e-3, pts)
+        assert np.abs(F.sum(0) - Fp.sum(0)).max() <= 1e-12 * np.abs(Fp).sum()
+
+
+def test_explicit_moves_the_fluid_wall_consistently():
+    nodes, facets = wall()
+    pts = particles()
+    motion = lambda t, X: (np.c_[1e-3 * np.sin(20 * t) * X[:, 1], 0 * X[:, 0]],
+                           np.c_[2e-2 * np.cos(20 * t) * X[:, 1], 0 * X[:, 0]])
+    fl = AnalyticFluid(pts, hydro, dt=1e-3)
+    so = PrescribedSolid(nodes, facets, motion)
+    s = make_scheme(cfg(scheme="serial-explicit"), fl, so)
+    s.run(windows=5)
+    M = NearestSurfaceMap(nodes, facets, pts)
+    u4, v4 = motion(4e-3, nodes)                       # the fluid's 5th step saw the 4th state
+    assert np.array_equal(fl._u, M.consistent(u4))
+    assert np.array_equal(fl._v, M.consistent(v4))
+    # consistent mapping of the linear-in-y field is exact on the wall
+    assert np.abs(fl._u[:, 0] - 1e-3 * np.sin(20 * 4e-3) * pts[:, 1]).max() < 1e-18
+
+
+@pytest.mark.parametrize("scheme,window,subcycle", [("serial-explicit", 1, 1), ("serial-explicit", 2, 3),
+                                                     ("serial-implicit", 1, 1), ("one-way", 1, 2)])
+def test_interface_energy_balance(scheme, window, subcycle):
+    nodes, facets = wall()
+    pts = particles()
+    fl = AnalyticFluid(pts, lambda t, p: np.c_[50 * np.sin(60 * t) * (1 + p[:, 1]), 10 * np.cos(40 * t) + 0 * p[:, 0]],
+                       added_mass=0.002, dt=5e-4)
+    so = SpringSolid(nodes, facets, mass=0.05, stiffness=3e3)
+    s = make_scheme(cfg(scheme=scheme, window=window, subcycle=subcycle, convergence=1e-10,
+                        **{"max-iterations": 40}), fl, so)
+    s.run(windows=40)
+    summ = s.summary()
+    e = so.energies()
+    assert summ["interface_work"] != 0.0
+    assert abs(summ["interface_work"] - e["total"]) <= 1e-10 * abs(e["total"])
+    assert summ["energy_balance_rel"] < 1e-10
+    assert abs(summ["interface_work"] - e["work"]) <= 1e-12 * abs(e["work"])
+
+
+def added_mass_case(ma=4.0):
+    nodes, facets = wall(m=6)
+    fl = AnalyticFluid(nodes.copy(), lambda t, p: np.c_[np.sin(50 * t) + 0 * p[:, 0], 0 * p[:, 0]],
+                       added_mass=ma, dt=1e-3)
+    so = SpringSolid(nodes, facets, mass=1.0, stiffness=1e3)
+    return fl, so
+
+
+def test_added_mass_explicit_unstable_implicit_converges_aitken_faster():
+    fl, so = added_mass_case()
+    # explicit: lagged added mass, amplification |lambda|^2 = m_a / (2 M) = 2 > 1
+    s = make_scheme(cfg(scheme="serial-explicit"), fl, so)
+    s.run(windows=100)
+    u_exp = np.abs(s.u).max()
+    runs = {}
+    for acc in ("aitken", "constant"):
+        fl, so = added_mass_case()
+        s = make_scheme(cfg(scheme="serial-implicit", acceleration=acc, convergence=1e-8,
+                            **{"max-iterations": 100}), fl, so)
+        s.run(windows=100)
+        runs[acc] = (s.summary()["iterations_mean"], np.abs(s.u).max(), s.u.copy())
+    print("explicit max|u|", u_exp, "implicit", runs)
+    assert runs["aitken"][0] < 0.5 * runs["constant"][0]
+    assert np.abs(runs["aitken"][2] - runs["constant"][2]).max() <= 1e-6 * runs["aitken"][1]
+    assert u_exp > 1e3 * runs["aitken"][1]             # explicit blew up; implicit stays bounded
+    assert runs["aitken"][1] < 2e-3                     # |F| <= 1 N, k = 1e3: |u| <= 2 F/k
+
+
+def test_no_relaxation_diverges_with_clear_error():
+    fl, so = added_mass_case()
+    s = make_scheme(cfg(scheme="serial-implicit", acceleration="none", convergence=1e-8,
+                        **{"max-iterations": 15}), fl, so)
+    with pytest.raises(CouplingError, match=r"window 1 \(t = 0.001 s\) did not converge in 15 iterations: residual"):
+        s.run(windows=3)
+
+
+def test_no_convergence_stop_or_continue():
+    fl, so = added_mass_case()
+    s = make_scheme(cfg(scheme="serial-implicit", convergence=1e-12, **{"max-iterations": 2}), fl, so)
+    with pytest.raises(CouplingError, match=r"window 1 .* residual [0-9.e+-]+ > 1.0e-12"):
+        s.advance()
+    fl, so = added_mass_case()
+    s = make_scheme(cfg(scheme="serial-implicit", convergence=1e-12, on_no_convergence="continue",
+                        **{"max-iterations": 2}), fl, so)
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        s.run(windows=3)
+    assert sum(issubclass(x.category, CouplingWarning) for x in w) == 3
+    assert s.summary()["unconverged_windows"] == 3 and s.unconverged == [1, 2, 3]
+    assert all(r.iterations == 2 and not r.converged for r in s.reports)
+
+
+def test_implicit_restores_states_each_iteration():
+    fl, so = added_mass_case(ma=0.5)
+    s = make_scheme(cfg(scheme="serial-implicit", convergence=1e-10, **{"max-iterations": 50}), fl, so)
+    s.run(windows=5)
+    assert fl.steps == 5 and so.steps == 5            # repeated steps were rolled back
+    assert fl.t == pytest.approx(5e-3, rel=1e-14) and so.t == pytest.approx(5e-3, rel=1e-14)
+    assert all(r.converged and r.residual <= 1e-10 for r in s.reports)
+    assert max(r.iterations for r in s.reports) > 1
+
+
+def test_window_averages_the_fluid_force():
+    nodes, facets = wall()
+    pts = particles()
+    load = lambda t, p: np.c_[100 * t + 0 * p[:, 0], 0 * p[:, 0]]
+    fl = AnalyticFluid(pts, load, dt=1e-3)
+    so = PrescribedSolid(nodes, facets)
+    s = make_scheme(cfg(scheme="serial-explicit", window=4), fl, so)
+    s.run(windows=2)
+    assert fl.steps == 8 and so.steps == 2
+    mean_t = np.mean([5e-3, 6e-3, 7e-3, 8e-3])
+    assert so.forces[-1][:, 0].sum() == pytest.approx(100 * mean_t * len(pts), rel=1e-12)
+    assert s.t == pytest.approx(8e-3, rel=1e-15)
+
+
+def test_remapping_keeps_the_wall_attached():
+    nodes, facets = wall()
+    pts = particles()
+    c = 0.02   # rigid translation: after re-maps the points must still move with it exactly
+    motion = lambda t, X: (np.c_[c * t + 0 * X[:, 0], -0.5 * c * t + 0 * X[:, 0]],
+                           np.c_[c + 0 * X[:, 0], -0.5 * c + 0 * X[:, 0]])
+    fl = AnalyticFluid(pts, hydro, dt=1e-3)
+    s = make_scheme(cfg(scheme="serial-explicit", remap_fraction=0.002), fl,
+                    PrescribedSolid(nodes, facets, motion), dx=0.005)
+    s.run(windows=12)
+    assert s.remaps >= 3
+    u, _ = motion(11e-3, nodes)
+    assert np.abs(fl._u - u[0]).max() < 1e-15 and np.abs(u[0]).max() > 0
+
+
+# -- interface check and adapters --------------------------------------------------------------
+
+def test_check_interface_good_gap_and_overlap():
+    dx = 0.005
+    nodes, facets = wall()
+    pts = particles(dx)
+    M = NearestSurfaceMap(nodes, facets, pts)
+    info = check_interface(pts, M, dx, 1.0)
+    assert info["min_particle_distance"] == pytest.approx(dx / 2, rel=1e-12)
+    moved = nodes - [3 * dx, 0]                          # a mesh 3 dx away from the wall
+    with pytest.raises(CouplingError, match=r"does not touch .* interface node \d+ at \(0\.285"):
+        check_interface(pts, NearestSurfaceMap(moved, facets, pts), dx, 1.0)
+    short = nodes * [1, 0.5]                              # interface shorter than the wall
+    with pytest.raises(CouplingError, match="beyond the end of the structure's interface"):
+        check_interface(pts, NearestSurfaceMap(short, facets, pts), dx, 1.0)
+
+
+class _FakeSPH:
+    def __init__(self, pts):
+        self.t, self.dt, self.dx, self.dim = 0.0, 1e-3, 0.005, 2
+        self.x0 = pts.copy()
+        self.x, self.v = pts.copy(), np.zeros_like(pts)
+
+    def boundary_positions(self, name):
+        assert name == "gate"
+        return self.x.copy()
+
+    def set_boundary_motion(self, name, x, v):
+        self.x, self.v = x.copy(), v.copy()
+
+    def boundary_forces(self, name):
+        return np.c_[1e3 * (self.x[:, 0] - self.x0[:, 0] + 1e-3), 0 * self.x[:, 0]]
+
+    def step(self):
+        self.t += self.dt
+
+    def save_state(self):
+        return (self.t, self.x.copy(), self.v.copy())
+
+    def load_state(self, s):
+        self.t, self.x, self.v = s[0], s[1].copy(), s[2].copy()
+
+
+class _FakeElastic:
+    def __init__(self, nodes, facets):
+        self.nodes, self.facets, self.t, self.dt = nodes, facets, 0.0, 1e-3
+        self.inner = SpringSolid(nodes, facets, mass=0.1, stiffness=1e4)
+
+    def interface(self):
+        return self.nodes, self.facets
+
+    def write_force(self, F):
+        self.inner.write_force(F)
+
+    def advance(self, dt):
+        self.inner.advance(dt)
+        self.t = self.inner.t
+
+    def read_displacement(self):
+        return self.inner.read_displacement()
+
+    def save_state(self):
+        return self.inner.save_state()
+
+    def load_state(self, s):
+        self.inner.load_state(s)
+        self.t = self.inner.t
+
+    def energies(self):
+        return self.inner.energies()
+
+
+def test_adapters_with_duck_typed_solvers():
+    nodes, facets = wall()
+    pts = particles()
+    fp = FluidParticipant(_FakeSPH(pts), "gate")
+    sp = SolidParticipant(_FakeElastic(nodes, facets))
+    s = make_scheme(cfg(scheme="serial-implicit", convergence=1e-10), fp, sp)
+    s.run(windows=4)
+    assert fp.t == pytest.approx(4e-3) and sp.t == pytest.approx(4e-3)
+    assert np.abs(fp.solver.x - (pts + s.u_points)).max() == 0.0
+    assert s.summary()["energy_balance_rel"] < 1e-10
+    with pytest.raises(CouplingError, match="fluid step"):
+        fp.advance(2e-3)
+    with pytest.raises(CouplingError, match="expected"):
+        fp.write_displacement(np.zeros((3, 2)), np.zeros((3, 2)))
+
+
+def test_import_pulls_no_solver_packages():
+    code = ("import sys, coupling; bad = [m for m in sys.modules if m.split('.')[0] in "
+            "('numba', 'dolfinx', 'fluid', 'structure')]; print(bad); sys.exit(1 if bad else 0)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stdout + r.stderr
