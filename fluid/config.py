@@ -61,7 +61,7 @@ class FluidConfig:
     surface_threshold: float = 0.75
     density_relaxation: float = 0.05
     shifting: Literal["none", "fickian"] = "fickian"
-    shifting_coeff: float = 1.0
+    shifting_coeff: float = 0.5
     reorder_every: int = 20
     expected_speed: float = 0.0
     speed_limit_factor: float = 20.0

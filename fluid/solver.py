@@ -286,7 +286,7 @@ class SPHSolver:
         divr = np.empty(n)
         L = np.zeros((n, self.dim, self.dim))
         L[:] = np.eye(self.dim)
-        rho = np.empty(n)
+        rho = np.full(n, cfg.rho0)
         gradC = np.zeros((n, self.dim))
         eta2 = 0.01 * self.h * self.h
         incremental = cfg.pressure_scheme == "incremental"
@@ -339,6 +339,17 @@ class SPHSolver:
             self._ksp.setOperators(A)
             self._ksp.solve(bv, xv)
             reason = self._ksp.getConvergedReason()
+            if reason < 0 and self.cfg.ppe.pc != "jacobi":
+                # an incomplete factorisation can break down on a badly shaped particle
+                # cluster: retry this step once with Jacobi from a zero guess
+                self._warn("ppe-retry", f"t = {self.t:.4g} s: PPE with pc={self.cfg.ppe.pc} failed "
+                           f"(KSP reason {reason}); retried with Jacobi")
+                pc_obj = self._ksp.getPC()
+                pc_obj.setType("jacobi")
+                sol[:] = 0.0
+                self._ksp.solve(bv, xv)
+                reason = self._ksp.getConvergedReason()
+                pc_obj.setType(self.cfg.ppe.pc)
             its = self._ksp.getIterationNumber()
             self.last_ppe_iterations = its
             self.ppe_iterations += its

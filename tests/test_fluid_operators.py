@@ -1,0 +1,171 @@
+"""Kernel, neighbour search and the SPH operators of the PPE, on small particle sets."""
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from fluid import kernels, neighbors, sph
+from fluid.config import FluidConfig
+from fluid.geometry import SceneBuilder, lattice
+from fluid.solver import SPHSolver
+
+
+@pytest.mark.parametrize("kind", [kernels.WENDLAND, kernels.CUBIC])
+@pytest.mark.parametrize("dim", [2, 3])
+def test_kernel_normalisation_and_gradient(kind, dim):
+    h = 0.7
+    a = kernels.alpha(kind, h, dim)
+    r = np.linspace(0, 2 * h, 20001)
+    W = np.array([kernels.w_and_f(kind, ri, h, a)[0] for ri in r])
+    shell = 2 * np.pi * r if dim == 2 else 4 * np.pi * r ** 2
+    assert np.trapz(W * shell, r) == pytest.approx(1.0, rel=1e-6)
+    # F = (dW/dr)/r against a central difference
+    for ri in (0.1, 0.5, 0.9, 1.3):
+        e = 1e-6
+        dW = (kernels.w_and_f(kind, ri + e, h, a)[0] - kernels.w_and_f(kind, ri - e, h, a)[0]) / (2 * e)
+        assert kernels.w_and_f(kind, ri, h, a)[1] * ri == pytest.approx(dW, rel=1e-6)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_neighbours_match_brute_force(dim):
+    rng = np.random.default_rng(1)
+    n = 1500 if dim == 2 else 1200
+    x = np.ascontiguousarray(rng.random((n, dim)))
+    h = 0.03 if dim == 2 else 0.06
+    start, nbr, W, F = neighbors.build(x, h, kernels.WENDLAND, kernels.alpha(0, h, dim))
+    pairs = cKDTree(x).query_pairs(2 * h, output_type="ndarray")
+    ref = [set() for _ in range(n)]
+    for i, j in pairs:
+        ref[i].add(j)
+        ref[j].add(i)
+    for i in range(n):
+        row = nbr[start[i]:start[i + 1]]
+        assert np.all(np.diff(row) > 0), "rows must be sorted"
+        assert set(row.tolist()) == ref[i]
+    # cached kernel values
+    i = 7
+    row = nbr[start[i]:start[i + 1]]
+    r = np.linalg.norm(x[i] - x[row], axis=1)
+    a = kernels.alpha(0, h, dim)
+    assert np.allclose(W[start[i]:start[i + 1]], [kernels.w_and_f(0, ri, h, a)[0] for ri in r])
+
+
+def _interior(s):
+    """Particles whose kernel support lies wholly inside the block (geometric test)."""
+    lo, hi = s.x.min(axis=0), s.x.max(axis=0)
+    m = np.all((s.x - lo > 2 * s.h) & (hi - s.x > 2 * s.h), axis=1)
+    assert m.sum() > 50
+    return m
+
+
+def _block_solver(n_side=24, **kw):
+    dx = 0.01
+    cfg = FluidConfig(dx=dx, **kw)
+    sb = SceneBuilder(dx)
+    sb.fluid_block((0, 0), (n_side * dx, n_side * dx))
+    return SPHSolver(cfg, sb.build(), domain=((-1, -1), (1, 1)))
+
+
+def _geometry(s):
+    n = s.n_particles
+    out = dict(vstar=np.zeros((n, 2)), divr=np.zeros(n), L=np.zeros((n, 2, 2)), rho=np.zeros(n),
+               gradC=np.zeros((n, 2)))
+    sph.predictor(s.x, s.v, s.p, s.kind, s.start, s.nbr, s.W, s.F, s.V, 1000.0, 0.0, 1e-6,
+                  np.zeros(2), 1e-3, s.w_dx, s.W0, False, 1.0, out["vstar"], out["divr"], out["L"],
+                  out["rho"], out["gradC"])
+    return out
+
+
+def _div(s, u, form):
+    geo = _geometry(s)
+    row_of = np.arange(s.n_particles)
+    out = np.zeros(s.n_particles)
+    code = {"corrected": 0, "difference": 1, "printed": 2}[form]
+    sph.divergence(s.x, np.ascontiguousarray(u), s.kind, row_of, s.start, s.nbr, s.F, geo["L"],
+                   s.V, code, out)
+    return out, geo
+
+
+def test_divergence_of_linear_field_interior_and_near_free_surface():
+    """The corrected consistent divergence is exact for u = G x everywhere, also where the
+    kernel support is cut by the free surface; the seed's printed form (8) is not even zero for
+    a uniform field there: the reason for the default (fluid.config.FluidConfig.divergence)."""
+    s = _block_solver()
+    G = np.array([[0.3, -0.2], [0.5, 0.7]])
+    u = s.x @ G.T
+    div, geo = _div(s, u, "corrected")
+    surface_band = geo["divr"] < 0.75 * 2  # particles whose support is cut
+    near = ~_interior(s) & ~surface_band
+    assert near.sum() > 20 and surface_band.sum() > 20
+    np.testing.assert_allclose(div, np.trace(G), rtol=0, atol=1e-9)
+    # the uncorrected difference form is exact only in the interior (lattice sum ~0.974)
+    div_d, _ = _div(s, u, "difference")
+    interior = _interior(s)
+    assert np.all(np.abs(div_d[interior] / np.trace(G) - 1) < 0.05)
+    assert np.max(np.abs(div_d[surface_band] / np.trace(G) - 1)) > 0.2
+    # printed (8): a uniform field is not divergence-free near the surface
+    uni = np.tile([0.4, -0.3], (s.n_particles, 1))
+    div_p, _ = _div(s, uni, "printed")
+    div_c, _ = _div(s, uni, "corrected")
+    assert np.max(np.abs(div_p[surface_band])) > 1.0
+    assert np.max(np.abs(div_c)) < 1e-9
+
+
+def _laplacian(s, q):
+    """-(A q)/S from the real PPE assembly (no Dirichlet rows: every particle is a row)."""
+    n = s.n_particles
+    row_of = np.arange(n, dtype=np.int64)
+    counts = np.empty(n, np.int64)
+    sph.ppe_count(s.kind, row_of, s.start, s.nbr, counts)
+    indptr = np.zeros(n + 1, np.int32)
+    np.cumsum(counts, out=indptr[1:])
+    indices = np.empty(indptr[-1], np.int32)
+    data = np.empty(indptr[-1])
+    b = np.empty(n)
+    scale = np.ones(n)
+    sph.ppe_fill(s.x, np.zeros(n), s.kind, row_of, s.start, s.nbr, s.F, s.V, 1000.0, 1e-3,
+                 np.zeros(n), np.full(n, 1000.0), 0.0, True, indptr, indices, data, b, scale)
+    from scipy.sparse import csr_matrix
+    A = csr_matrix((data, indices, indptr), shape=(n, n))
+    assert abs(A - A.T).max() < 1e-12 * abs(A).max(), "the PPE matrix must be symmetric"
+    return -(A @ q) / scale
+
+
+def test_laplacian_exact_on_quadratic_in_the_interior():
+    s = _block_solver()
+    geo = _geometry(s)
+    x, y = s.x[:, 0], s.x[:, 1]
+    interior = _interior(s)
+    for q, lap in ((x ** 2 + y ** 2, 4.0), (3 * x ** 2 - x * y + 2 * y ** 2 + x, 10.0)):
+        got = _laplacian(s, q)
+        np.testing.assert_allclose(got[interior], lap, rtol=1e-9)
+    # near the free surface (support cut), eq. (7) is not consistent: the error is O(1) there,
+    # which is why free-surface particles are Dirichlet rows and the next layer is measured here
+    near = ~interior & (geo["divr"] > 1.5)
+    assert near.sum() > 20
+    err = np.abs(_laplacian(s, x ** 2 + y ** 2)[near] / 4.0 - 1)
+    assert 0.01 < np.median(err) < 2.0
+
+
+def test_seed_laplacian_off_by_lattice_sum():
+    """Unnormalised eq. (7) on the lattice is off by the lattice moment (documented)."""
+    s = _block_solver(laplacian="seed")
+    geo = _geometry(s)
+    x, y = s.x[:, 0], s.x[:, 1]
+    interior = _interior(s)
+    n = s.n_particles
+    row_of = np.arange(n, dtype=np.int64)
+    counts = np.empty(n, np.int64)
+    sph.ppe_count(s.kind, row_of, s.start, s.nbr, counts)
+    indptr = np.zeros(n + 1, np.int32)
+    np.cumsum(counts, out=indptr[1:])
+    indices = np.empty(indptr[-1], np.int32)
+    data = np.empty(indptr[-1])
+    scale = np.ones(n)
+    sph.ppe_fill(s.x, np.zeros(n), s.kind, row_of, s.start, s.nbr, s.F, s.V, 1000.0, 1e-3,
+                 np.zeros(n), np.full(n, 1000.0), 0.0, False, indptr, indices, data, np.empty(n), scale)
+    from scipy.sparse import csr_matrix
+    A = csr_matrix((data, indices, indptr), shape=(n, n))
+    lap = -(A @ (x ** 2 + y ** 2))
+    ratio = np.median(lap[interior]) / 4.0
+    assert ratio == pytest.approx(np.median(geo["divr"][interior]) / 2.0, rel=1e-9)
+    assert abs(ratio - 1) > 0.01

@@ -1,0 +1,112 @@
+"""Shared machinery of the fluid-only workflows (hydrostatic, dam_break).
+
+A workflow supplies a frozen ``Scene`` dataclass (geometry, gauges), ``build(scene, fluid_cfg)``
+returning ``(scene_dict, gauges, levels, meters, front)``, and optionally ``finish(summary,
+outputs, scene)`` that adds the scene's key results to the summary. This module parses the
+common flags, resolves the config (defaults < preset/--config TOML < flags < --set), validates
+it before anything runs, writes ``config.toml``, runs, and writes ``summary.json``.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from dataclasses import dataclass
+from typing import Optional
+
+from workflows.cli import add_common_args
+from workflows.config import ConfigError, apply_overrides, load_sections, merge, read_toml, to_dict
+from workflows.output import RunOutput
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    t_end: float = 1.0
+    max_steps: Optional[int] = None
+    sample_every: int = 1
+    snapshot_dt: float = 0.1
+    progress: bool = True
+
+    def __post_init__(self):
+        if not self.t_end > 0:
+            raise ConfigError(f"run.t_end = {self.t_end}: must be > 0")
+        if self.max_steps is not None and self.max_steps < 0:
+            raise ConfigError(f"run.max_steps = {self.max_steps}: must be >= 0")
+        if self.sample_every < 1:
+            raise ConfigError(f"run.sample_every = {self.sample_every}: must be >= 1")
+        if self.snapshot_dt < 0:
+            raise ConfigError(f"run.snapshot_dt = {self.snapshot_dt}: must be >= 0 (0: none)")
+
+
+@dataclass(frozen=True)
+class OutputConfig:
+    snapshots: bool = True
+    png: bool = True
+
+
+def resolve(argv, name, scene_cls, defaults: dict, presets: dict | None = None, extra_args=None):
+    """Parse flags and resolve the sections. Returns (args, sections)."""
+    from fluid.config import FluidConfig
+    p = argparse.ArgumentParser(prog=f"python -m workflows.{name}", description=__doc__)
+    add_common_args(p, default_output=f"results/{name}")
+    if presets:
+        p.add_argument("--preset", choices=sorted(presets), default=None,
+                       help="a named scene preset (TOML under workflows/scenes/)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    if extra_args:
+        extra_args(p)
+    args = p.parse_args(argv)
+    data = merge({}, defaults)
+    if presets and args.preset:
+        data = merge(data, presets[args.preset])
+    if args.config:
+        data = merge(data, read_toml(args.config))
+    flags = {}
+    if args.dx is not None:
+        flags.setdefault("fluid", {})["dx"] = args.dx
+    if args.dt is not None:
+        flags.setdefault("fluid", {})["dt"] = args.dt
+    if args.t_end is not None:
+        flags.setdefault("run", {})["t_end"] = args.t_end
+    if args.max_steps is not None:
+        flags.setdefault("run", {})["max_steps"] = args.max_steps
+    if args.no_progress:
+        flags.setdefault("run", {})["progress"] = False
+    data = merge(data, flags)
+    apply_overrides(data, args.overrides)
+    schema = {"fluid": FluidConfig, "run": RunConfig, "scene": scene_cls, "output": OutputConfig}
+    sections = load_sections(schema, data)
+    return args, sections
+
+
+def main_for(argv, name, scene_cls, build, defaults, finish=None, presets=None):
+    """The whole fluid workflow (exit code 0 ok, 1 diverged/interrupted, 2 bad input)."""
+    from fluid.output import FluidOutputs
+    from fluid.run import run
+    from fluid.solver import SPHSolver
+    try:
+        args, sec = resolve(argv, name, scene_cls, defaults, presets)
+        scene_dict, gauges, levels, meters, front, fcfg = build(sec["scene"], sec["fluid"])
+        sec["fluid"] = fcfg
+        solver = SPHSolver(fcfg, scene_dict)
+    except (ConfigError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    out = RunOutput(args.output_dir)
+    out.write_config(sec, f"resolved configuration of workflows.{name}")
+    rc = sec["run"]
+    outputs = FluidOutputs(out, solver, gauges=gauges, levels=levels, meters=meters, front=front,
+                           snapshots=sec["output"].snapshots, png=sec["output"].png)
+    summary = run(solver, outputs, t_end=rc.t_end, max_steps=rc.max_steps,
+                  sample_every=rc.sample_every, snapshot_dt=rc.snapshot_dt or None,
+                  progress=rc.progress, label=name)
+    summary = dict(workflow=name, **summary)
+    if finish is not None and summary["steps"] > 0:
+        summary.update(finish(summary, outputs, sec) or {})
+    out.write_summary(summary)
+    solver.finalize()
+    if summary["status"] != "completed":
+        print(f"error: {summary['error']}", file=sys.stderr)
+        print(f"(time series and the last good snapshot are in {out.dir})", file=sys.stderr)
+        return 1
+    return 0
