@@ -1,0 +1,178 @@
+"""Fluid runs: hydrostatic and dam-break checks, faults, bad input, save/load state."""
+import json
+
+import numpy as np
+import pytest
+
+from fluid.config import FluidConfig
+from fluid.geometry import SceneBuilder
+from fluid.solver import FluidDivergence, SPHSolver
+from workflows import dam_break, hydrostatic
+from workflows.config import ConfigError
+
+
+def _summary(d):
+    return json.loads((d / "summary.json").read_text())
+
+
+def test_hydrostatic_meets_the_issue_numbers(tmp_path):
+    """dx = 0.02 (20 particles over 0.4 m), 1.5 s: bed within 1 % of rho g H, wall force within
+    2 % of rho g H^2/2, bed std under 2 % of rho g H, no particle through a wall."""
+    rc = hydrostatic.main(["--dx", "0.02", "--t-end", "1.5", "--output-dir", str(tmp_path),
+                           "--no-progress", "--set", "output.snapshots=false",
+                           "--set", "output.png=false"])
+    assert rc == 0
+    s = _summary(tmp_path)
+    assert abs(s["bed_pressure_rel_error"]) < 0.01
+    assert abs(s["wall_force_rel_error"]) < 0.02
+    assert s["bed_pressure_std_rel"] < 0.02
+    assert s["wall_leaks"] == 0
+    for k in ("steps", "particles", "dt", "wall_time_s", "ms_per_step", "phases_ms_per_step", "warnings"):
+        assert k in s
+    header = (tmp_path / "probes.csv").read_text().splitlines()[1]
+    assert header == "t,bed,mid"
+    assert (tmp_path / "force.csv").read_text().splitlines()[1] == "t,left_wall_Fx,left_wall_Fy"
+
+
+def test_martin_moyce_front_coarse(tmp_path):
+    """a/10: the surge front within 20 % RMS of Martin & Moyce (the a/20 and a/40 runs are in
+    `make validate`)."""
+    rc = dam_break.main(["--preset", "martin-moyce", "--dx", str(0.05715 / 10), "--dt", "5e-4",
+                         "--output-dir", str(tmp_path), "--no-progress",
+                         "--set", "output.snapshots=false", "--set", "output.png=false"])
+    assert rc == 0
+    s = _summary(tmp_path)
+    assert s["front_rms_rel_error"] < 0.20
+    a = np.loadtxt(tmp_path / "front.csv", delimiter=",", skiprows=2)
+    assert a[0, 1] == pytest.approx(0.05715, rel=0.05)  # Z starts at 1
+    T = a[:, 0] * np.sqrt(2 * 9.81 / 0.05715)
+    assert np.all(np.diff(a[T < 4.1, 1]) > -0.005)  # the front advances over the data's range
+
+
+@pytest.mark.parametrize("mod,extra", [(hydrostatic, []), (dam_break, ["--preset", "lobovsky"]),
+                                       (dam_break, ["--preset", "martin-moyce"]),
+                                       (dam_break, ["--preset", "seed-size"])])
+def test_one_step_smoke(tmp_path, mod, extra):
+    rc = mod.main(extra + ["--max-steps", "1", "--output-dir", str(tmp_path), "--no-progress"])
+    assert rc == 0
+    s = _summary(tmp_path)
+    assert s["steps"] == 1 and s["status"] == "completed"
+    for f in ("config.toml", "probes.csv", "force.csv", "particles.h5", "particles.xdmf"):
+        assert (tmp_path / f).exists(), f
+    assert list(tmp_path.glob("snap_*.png"))
+
+
+def test_seed_size_preset_particle_count(tmp_path):
+    dam_break.main(["--preset", "seed-size", "--max-steps", "0", "--output-dir", str(tmp_path),
+                    "--no-progress"])
+    assert 7500 <= _summary(tmp_path)["particles"] <= 8100
+
+
+def test_lobovsky_columns(tmp_path):
+    dam_break.main(["--preset", "lobovsky", "--max-steps", "1", "--dx", "0.03", "--output-dir",
+                    str(tmp_path), "--no-progress"])
+    header = (tmp_path / "probes.csv").read_text().splitlines()[1]
+    assert header == "t,P1,P2,P3,P4,H1,H2,H3,H4"
+
+
+@pytest.mark.parametrize("setting,words", [
+    ("fluid.dxx=0.1", ["fluid.dxx", "allowed keys"]),
+    ("fluid.kernel=\"gauss\"", ["fluid.kernel", "wendland"]),
+    ("fluid.dx=-1", ["fluid.dx", "> 0"]),
+    ("scene.depth=0", ["scene.depth"]),
+    ("nosuch.key=1", ["[nosuch]", "allowed sections"]),
+])
+def test_bad_config_is_an_error_before_anything_runs(tmp_path, capsys, setting, words):
+    out = tmp_path / "out"
+    rc = hydrostatic.main(["--set", setting, "--output-dir", str(out), "--no-progress"])
+    assert rc == 2
+    err = capsys.readouterr().err
+    for w in words:
+        assert w in err
+    assert not out.exists()
+
+
+def test_bad_config_file(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[fluid\ndx = 1")
+    assert hydrostatic.main(["--config", str(bad), "--output-dir", str(tmp_path / "o")]) == 2
+    assert "not valid TOML" in capsys.readouterr().err
+    assert hydrostatic.main(["--config", str(tmp_path / "none.toml")]) == 2
+
+
+def test_divergence_is_reported_and_outputs_kept(tmp_path, capsys):
+    """A far too large dt: the run stops with a message naming what diverged, when and where,
+    with the time series flushed and the last good snapshot written."""
+    rc = dam_break.main(["--dt", "0.05", "--t-end", "2", "--output-dir", str(tmp_path), "--no-progress",
+                         "--set", "output.png=false"])
+    assert rc == 1
+    err = capsys.readouterr().err
+    assert "diverged" in err or "did not converge" in err
+    assert "t = " in err
+    s = _summary(tmp_path)
+    assert s["status"] == "diverged"
+    rows = (tmp_path / "force.csv").read_text().splitlines()
+    assert len(rows) >= 3  # comment, header, at least the initial sample
+    import h5py
+    with h5py.File(tmp_path / "particles.h5") as f:
+        assert len(f.keys()) >= 1
+
+
+def _tiny_solver(**kw):
+    cfg = FluidConfig(dx=0.02, dt=2e-3, expected_speed=1.0, **kw)
+    sb = SceneBuilder(0.02)
+    sb.fluid_block((0, 0), (0.2, 0.3))
+    sb.tank(0.6, 0.4, cfg.wall_layers)
+    return SPHSolver(cfg, sb.build())
+
+
+def test_save_load_state_bit_identical():
+    s = _tiny_solver()
+    for _ in range(5):
+        s.step()
+    st = s.save_state()
+    for _ in range(7):
+        s.step()
+    ref = (s.x.copy(), s.v.copy(), s.p.copy(), s.pid.copy(), s.t)
+    s.load_state(st)
+    for _ in range(7):
+        s.step()
+    assert np.array_equal(s.x, ref[0]) and np.array_equal(s.v, ref[1])
+    assert np.array_equal(s.p, ref[2]) and np.array_equal(s.pid, ref[3]) and s.t == ref[4]
+
+
+def test_escaped_particles_are_removed_and_counted():
+    cfg = FluidConfig(dx=0.02, dt=2e-3, expected_speed=2.0)
+    sb = SceneBuilder(0.02)
+    sb.fluid_block((0, 0.1), (0.1, 0.2))          # a block with no floor under it...
+    sb.box((0.3, -0.06), (0.5, 0.0), "shelf", faces=["y+"])
+    s = SPHSolver(cfg, sb.build(), domain=((-0.2, -0.2), (0.6, 0.4)))
+    n0 = s.n_fluid
+    for _ in range(200):
+        s.step()
+        if s.removed == n0:
+            break
+    assert s.removed > 0 and s.n_fluid == n0 - s.removed
+
+
+def test_moving_boundary_api():
+    cfg = FluidConfig(dx=0.02, dt=2e-3, expected_speed=1.0)
+    sb = SceneBuilder(0.02)
+    sb.fluid_block((0, 0), (0.2, 0.2))
+    sb.tank(0.4, 0.3, cfg.wall_layers)
+    from fluid.geometry import MOVING
+    sb.box((0.2, 0.0), (0.26, 0.2), "gate", kind=MOVING, faces=["x-"])
+    s = SPHSolver(cfg, sb.build())
+    x0 = s.boundary_positions("gate")
+    s.set_boundary_motion("gate", x0 + [0.001, 0.0], np.tile([0.5, 0.0], (len(x0), 1)))
+    s.step()
+    s.step()  # reorder in between must not change the order of the boundary's particles
+    np.testing.assert_allclose(s.boundary_positions("gate"), x0 + [0.001, 0.0])
+    F = s.boundary_forces("gate")
+    assert F.shape == x0.shape
+    assert s.boundary_force("gate")[0] > 0  # water at the left pushes the gate to +x
+    with pytest.raises(ValueError):
+        s.set_boundary_motion("left_wall", s.boundary_positions("left_wall"),
+                              np.zeros_like(s.boundary_positions("left_wall")))
+    with pytest.raises(KeyError):
+        s.boundary_positions("nope")
