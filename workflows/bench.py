@@ -1,0 +1,213 @@
+"""`make bench`: speed of the fluid (and structure) solvers, and the first speed-accuracy chart.
+
+Writes into ``--output-dir`` (default results/bench):
+
+- ``fluid_seed_size.json``: the seed scene's size (~7,800 particles at 1 cm, dt = 1e-3) after
+  JIT warm-up: ms per step by phase, particle-steps per second, peak memory, JIT compile time;
+- ``fluid_scaling.csv`` / ``.png``: ms per step for ~2k, 8k, 32k and 128k particles and the fitted
+  exponent of time against N;
+- ``speed_accuracy.csv`` / ``.png``: Martin & Moyce front error against wall time for
+  dx = a/10, a/20, a/40, fixed and adaptive dt;
+- ``structure_bench.csv`` from ``structure.bench.run_bench`` (gate P2, 3-D plate).
+
+Options: ``--quick`` (fewer steps, no 128k case), ``--skip-structure``, ``--skip-accuracy``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def _seed_like(n_target, dx=0.01):
+    """A dam-break scene with about n_target particles (walls included), at spacing dx."""
+    from fluid.config import FluidConfig
+    from fluid.geometry import SceneBuilder
+    cfg = FluidConfig(dx=dx, dt=1e-3, expected_speed=4.0)
+    # column c x 1.5c in a tank 3c long and 1.5c high: fluid ~ 1.5 c^2/dx^2
+    c = np.sqrt(n_target / 1.75) * dx / np.sqrt(1.5)
+    sb = SceneBuilder(dx)
+    sb.fluid_block((0, 0), (c, 1.5 * c))
+    sb.tank(3 * c, 1.6 * c, cfg.wall_layers)
+    return cfg, sb.build()
+
+
+def time_scene(n_target, steps, dx=0.01):
+    from fluid.solver import SPHSolver
+    cfg, scene = _seed_like(n_target, dx)
+    s = SPHSolver(cfg, scene)
+    s.step()  # warm-up
+    t0 = {k: v for k, v in s.timings.items()}
+    w = time.perf_counter()
+    for _ in range(steps):
+        s.step()
+    wall = time.perf_counter() - w
+    return dict(particles=s.n_particles, steps=steps, ms_per_step=1e3 * wall / steps,
+                phases_ms_per_step={k: 1e3 * (s.timings[k] - t0[k]) / steps for k in t0},
+                particle_steps_per_s=s.n_particles * steps / wall,
+                ppe_iterations_mean=s.ppe_iterations / (steps + 1))
+
+
+def fluid_seed_size(out: Path, steps: int):
+    t = time.perf_counter()
+    import fluid.solver  # noqa: F401  (imports the JIT-cached kernels)
+    from workflows.dam_break import PRESETS, Scene, build
+    from fluid.config import FluidConfig
+    from fluid.solver import SPHSolver
+    from workflows.config import from_dict
+    p = PRESETS["seed-size"]
+    scene = from_dict(Scene, p["scene"], "scene")
+    fcfg = from_dict(FluidConfig, p["fluid"], "fluid")
+    sd, *_, fcfg = build(scene, fcfg)
+    s = SPHSolver(fcfg, sd)
+    t_first = time.perf_counter()
+    s.step()
+    first = time.perf_counter() - t_first
+    t0 = dict(s.timings)
+    w = time.perf_counter()
+    for _ in range(steps):
+        s.step()
+    wall = time.perf_counter() - w
+    res = dict(particles=s.n_particles, steps=steps, dt=s.dt, ms_per_step=1e3 * wall / steps,
+               phases_ms_per_step={k: 1e3 * (s.timings[k] - t0[k]) / steps for k in t0},
+               particle_steps_per_s=s.n_particles * steps / wall,
+               first_step_s=first, import_and_setup_s=t_first - t,
+               peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+               wall_per_flow_second_s=wall / steps / s.dt)
+    (out / "fluid_seed_size.json").write_text(json.dumps(res, indent=2))
+    return res
+
+
+def scaling(out: Path, sizes, steps):
+    rows = []
+    for n in sizes:
+        r = subprocess.run([sys.executable, "-c",
+                            f"import json; from workflows.bench import time_scene;"
+                            f"import resource; r = time_scene({n}, {steps});"
+                            f"r['peak_rss_mb'] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss/1024;"
+                            f"print(json.dumps(r))"], capture_output=True, text=True)
+        if r.returncode != 0:
+            print(r.stderr[-2000:], file=sys.stderr)
+            continue
+        d = json.loads(r.stdout.strip().splitlines()[-1])
+        rows.append((d["particles"], d["ms_per_step"], d["peak_rss_mb"], d["ppe_iterations_mean"]))
+        print(f"  {d['particles']:>7d} particles: {d['ms_per_step']:.2f} ms/step, "
+              f"{d['peak_rss_mb']:.0f} MB peak", flush=True)
+    a = np.array(rows)
+    expo = float(np.polyfit(np.log(a[:, 0]), np.log(a[:, 1]), 1)[0]) if len(a) > 1 else None
+    with open(out / "fluid_scaling.csv", "w") as f:
+        f.write(f"# ms per step against particle count; fitted exponent {expo}\n")
+        f.write("particles,ms_per_step,peak_rss_mb,ppe_iterations_mean\n")
+        for r in rows:
+            f.write(",".join(f"{v:.6g}" for v in r) + "\n")
+    _chart(out / "fluid_scaling.png", a[:, 0], a[:, 1], "particles", "ms per step",
+           f"fluid step time, exponent {expo:.2f}" if expo else "", loglog=True)
+    return dict(exponent=expo, rows=rows)
+
+
+def speed_accuracy(out: Path):
+    from workflows import dam_break
+    a = 0.05715
+    rows = []
+    for div in (10, 20, 40):
+        for mode in ("fixed", "adaptive"):
+            d = out / f"mm_{div}_{mode}"
+            dt = 2.5e-4 * 20 / div
+            rc = dam_break.main(["--preset", "martin-moyce", "--dx", str(a / div), "--dt", str(dt),
+                                 "--output-dir", str(d), "--no-progress", "--set", f"fluid.dt_mode=\"{mode}\"",
+                                 "--set", "output.snapshots=false", "--set", "output.png=false"])
+            s = json.loads((d / "summary.json").read_text())
+            rows.append((div, mode, s["particles"], s["wall_time_s"], s.get("front_rms_rel_error"), s["status"]))
+            print(f"  a/{div} {mode}: {s['wall_time_s']:.1f} s, front RMS {s.get('front_rms_rel_error')}", flush=True)
+    with open(out / "speed_accuracy.csv", "w") as f:
+        f.write("# Martin & Moyce (1952) front: RMS relative error against wall time\n")
+        f.write("resolution,dt_mode,particles,wall_time_s,front_rms_rel_error,status\n")
+        for r in rows:
+            f.write(f"a/{r[0]},{r[1]},{r[2]},{r[3]:.4g},{r[4] if r[4] is not None else ''},{r[5]}\n")
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for mode, mk in (("fixed", "o-"), ("adaptive", "s--")):
+        pts = [(r[3], r[4], r[0]) for r in rows if r[1] == mode and r[4] is not None]
+        if pts:
+            ax.plot([p[0] for p in pts], [100 * p[1] for p in pts], mk, label=f"SMAC-SPH, {mode} dt")
+            for p in pts:
+                ax.annotate(f"a/{p[2]}", (p[0], 100 * p[1]), fontsize=8)
+    ax.axhline(14, color="0.5", ls=":", label="PySPH WCSPH (issue 2: 14 %)")
+    ax.set_xscale("log")
+    ax.set_xlabel("wall time [s]")
+    ax.set_ylabel("front RMS error [%]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / "speed_accuracy.png", dpi=90)
+    plt.close(fig)
+    return rows
+
+
+def _chart(path, x, y, xl, yl, title, loglog=False):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot(x, y, "o-")
+    if loglog:
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+    ax.set_xlabel(xl)
+    ax.set_ylabel(yl)
+    ax.set_title(title)
+    ax.grid(alpha=0.3, which="both")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(prog="python -m workflows.bench", description=__doc__)
+    p.add_argument("--output-dir", default="results/bench")
+    p.add_argument("--quick", action="store_true")
+    p.add_argument("--skip-structure", action="store_true")
+    p.add_argument("--skip-accuracy", action="store_true")
+    a = p.parse_args(argv)
+    out = Path(a.output_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    steps = 30 if a.quick else 200
+    print("fluid, seed size:", flush=True)
+    r = fluid_seed_size(out, steps)
+    print(f"  {r['particles']} particles: {r['ms_per_step']:.2f} ms/step "
+          f"{ {k: round(v, 2) for k, v in r['phases_ms_per_step'].items()} }", flush=True)
+    print("fluid, scaling:", flush=True)
+    sizes = [2000, 8000, 32000] + ([] if a.quick else [128000])
+    sc = scaling(out, sizes, 10 if a.quick else 30)
+    print(f"  exponent {sc['exponent']}", flush=True)
+    if not a.skip_accuracy:
+        print("speed-accuracy (Martin & Moyce):", flush=True)
+        speed_accuracy(out)
+    if not a.skip_structure:
+        try:
+            from structure.bench import run_bench
+            print("structure:", flush=True)
+            run_bench(out)
+        except Exception as e:  # the fluid numbers stand on their own
+            print(f"  structure bench failed: {e}", file=sys.stderr)
+    try:
+        from workflows import coupled  # noqa: F401
+        if hasattr(coupled, "bench"):
+            print("coupled:", flush=True)
+            coupled.bench(out)
+    except ImportError:
+        pass
+    print(f"results in {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
