@@ -22,7 +22,7 @@ test: setup
 	$(PY) -m pytest -q tests
 
 run: setup
-	$(PY) -m workflows.sabo_dam --output-dir results/sabo_dam
+	$(PY) -m workflows.sabo_dam --t-end 0.5 --output-dir results/sabo_dam
 
 validate: setup
 	bash scripts/validate.sh

@@ -1,0 +1,52 @@
+"""The elastic-gate workflow (workflows/elastic_gate.py): tiny coupled runs at dx = 5 mm."""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+
+from workflows import elastic_gate
+
+BASE = ["--dx", "0.005", "--set", "output.progress=false", "--set", "scene.mesh_size=0.0025"]
+KEYS = ("steps", "particles", "dt", "wall_time_s", "ms_per_step", "peak_force",
+        "peak_gauge_pressure", "peak_displacement", "coupling_iterations_mean")
+
+
+def test_implicit_smoke(tmp_path):
+    assert elastic_gate.main(BASE + ["--max-steps", "2", "--output-dir", str(tmp_path)]) == 0
+    for name in ("config.toml", "summary.json", "gate_tip.csv", "probes.csv", "force.csv",
+                 "coupling.csv", "structure.xdmf", "particles.xdmf", "snap_0000.png"):
+        assert (tmp_path / name).is_file(), name
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["status"] == "completed" and s["coupling"] == "serial-implicit" and s["steps"] == 2
+    for k in KEYS:
+        assert isinstance(s[k], (int, float)) and math.isfinite(s[k]), k
+    assert s["coupling_iterations_mean"] >= 2 and s["peak_force"] > 0
+    assert isinstance(s["interface_energy_balance"], dict)
+    assert isinstance(s["one_way_verdict"]["one_way_ok"], bool)
+    assert s["one_way_verdict"]["added_mass_ratio"] > 1          # rubber gate: strong added mass
+    tip = np.genfromtxt(tmp_path / "gate_tip.csv", delimiter=",", skip_header=1, names=True)
+    assert tip.dtype.names == ("t", "ux", "uy") and len(tip) == 3
+    assert tip["ux"][-1] > 0                                     # pushed downstream (+x)
+    cfg = (tmp_path / "config.toml").read_text()
+    assert "[scene]" in cfg and "[coupling]" in cfg and "serial-implicit" in cfg
+
+
+def test_every_scheme_is_selectable(tmp_path):
+    for c in ("none", "one-way", "explicit"):
+        out = tmp_path / c
+        assert elastic_gate.main(BASE + ["--coupling", c, "--max-steps", "1", "--output-dir",
+                                         str(out), "--set", "output.png=false",
+                                         "--set", "output.snapshot_dt=0"]) == 0, c
+        s = json.loads((out / "summary.json").read_text())
+        assert s["status"] == "completed" and s["steps"] == 1
+
+
+def test_bad_config_exits_2(tmp_path, capsys):
+    assert elastic_gate.main(BASE + ["--set", "scene.water_height=0.5", "--output-dir",
+                                     str(tmp_path)]) == 2
+    assert "tank_height" in capsys.readouterr().err
+    assert elastic_gate.main(BASE + ["--mesh", str(tmp_path / "missing.msh"), "--output-dir",
+                                     str(tmp_path)]) == 2
+    assert "not found" in capsys.readouterr().err

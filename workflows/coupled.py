@@ -1,0 +1,889 @@
+"""Shared machinery of the coupled (FSI) scene workflows: config, loop, outputs, summary, MPI.
+
+A coupled workflow (``workflows.elastic_gate``, ``workflows.sabo_dam``) supplies a
+:class:`Workflow`: its preset TOML (``workflows/scenes/<name>.toml``), the dataclass of its
+``[scene]`` section and a ``setup(sections)`` function that builds the particle scene and says
+where the structure is (:class:`SceneSetup`). Everything else lives here:
+
+* **config**: preset TOML <- ``--config FILE`` <- CLI flags <- ``--set section.key=value``, read
+  into ``[scene]``, ``[fluid]`` (:class:`fluid.config.FluidConfig`), ``[structure]``
+  (:class:`structure.config.StructureConfig`), ``[coupling]`` (:class:`coupling.CouplingConfig`)
+  and ``[output]`` (:class:`OutputConfig`); every error is raised before anything runs; the
+  resolved config is written as ``config.toml`` in the output folder.
+* **the loop** (:func:`run_fluid_side`): the coupling scheme (``none | one-way |
+  serial-explicit | serial-implicit``) window by window, with a tqdm progress bar, sampling the
+  fluid (``probes.csv``, ``force.csv``), the structure's free end (``<tip>.csv``: ``t, ux, uy``)
+  and the coupling (``coupling.csv``), particle snapshots (``particles.h5/.xdmf``, PNGs), the
+  structure's displacement and von Mises stress (``structure.xdmf``, written by the solid side),
+  and, for one-way runs, the interface loads (``loads.h5``) for ``--replay``.
+* **faults**: a diverging fluid, an implicit window that does not converge (with
+  ``coupling.on_no_convergence = "stop"``), a dead or failing peer process, Ctrl-C: the loop
+  stops, every time series is flushed, the last good particle state is written, the summary
+  says ``status`` and ``error``; the exit code is 1. Bad config or a bad mesh (missing tags, an
+  interface that does not meet the fluid's boundary particles): exit code 2 before any step.
+* **MPI** (``--transport mpi``): the workflow starts itself under ``mpirun`` through
+  :func:`coupling.transport.launch_mpi` as one Fluid process and ``--solid-ranks`` Solid
+  processes (hidden flag ``--role fluid|solid``); the children read the resolved
+  ``config.toml``. In-process and MPI runs give bitwise-identical numbers.
+
+``summary.json`` holds the fluid loop's keys (``steps``, ``particles``, ``dt``,
+``wall_time_s``, ``ms_per_step``, ``phases_ms_per_step``, ``warnings``) and the coupling's:
+``peak_force``, ``peak_gauge_pressure``, ``peak_displacement``, ``coupling_iterations_mean``,
+``interface_energy_balance`` and ``one_way_verdict`` (see :func:`verdict`).
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import sys
+import time
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from workflows.cli import add_common_args
+from workflows.config import ConfigError, apply_overrides, load_sections, merge, read_toml
+from workflows.output import RunOutput
+
+CLI_COUPLING = ("none", "one-way", "explicit", "implicit")
+TAG_READY = 21          # solid root -> fluid: "solver built" (or the error) before serving
+EXIT_OK, EXIT_FAILED, EXIT_INPUT = 0, 1, 2
+
+
+class InputError(Exception):
+    """Bad input found before the run (exit code 2)."""
+
+
+# --- config -------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class OutputConfig:
+    """The ``[output]`` section."""
+    sample_every: int = 1          # coupling windows between samples of probes/force/tip
+    snapshot_dt: float = 0.05      # s of flow between particle snapshots (0: none)
+    png: bool = True               # a PNG per particle snapshot, and plots at the end
+    snapshots: bool = True         # particles.h5 / particles.xdmf
+    xdmf_dt: float = 0.05          # s between structure.xdmf frames (0: first and last only)
+    progress: bool = True          # tqdm progress bar
+
+    def __post_init__(self):
+        if self.sample_every < 1:
+            raise ConfigError(f"output.sample_every = {self.sample_every}: must be >= 1")
+        for k in ("snapshot_dt", "xdmf_dt"):
+            if getattr(self, k) < 0:
+                raise ConfigError(f"output.{k} = {getattr(self, k)}: must be >= 0 (0: off)")
+
+
+@dataclass
+class SceneSetup:
+    """What a workflow's ``setup`` hands to the coupled machinery."""
+    particles: dict                    # fluid.geometry.SceneBuilder.build()
+    boundary: str                      # the MOVING boundary that is the structure's wet face
+    gauges: dict                       # name -> (x, y) pressure gauges
+    build_mesh: Callable[[Path], Path]  # writes the default structure mesh to a path
+    mesh_name: str                     # file name of the default mesh in the output folder
+    tip: str                           # "min_y" | "max_y": the free end on the interface
+    tip_file: str                      # e.g. "gate_tip.csv"
+    wetted_length: float               # for the added-mass ratio rho_f L / (rho_s t)
+    thickness: float
+    speed_scale: float                 # flow speed scale sqrt(2 g H) [m/s]
+    extra_png: Callable | None = None
+    info: dict = field(default_factory=dict)   # geometry numbers for the summary
+
+
+@dataclass
+class Workflow:
+    name: str                          # "sabo_dam"
+    module: str                        # "workflows.sabo_dam"
+    doc: str
+    scene_cls: type
+    setup: Callable[[dict], SceneSetup]
+    default_coupling: str              # CLI value
+    speed_scale: Callable[[Any, Any], float]   # (scene, fluid cfg) -> m/s, for expected_speed
+    replay: bool = False               # offers --replay
+    prog: str = ""
+
+    @property
+    def preset(self) -> Path:
+        return Path(__file__).with_name("scenes") / f"{self.name}.toml"
+
+
+def build_parser(wf: Workflow) -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=wf.prog or f"python -m {wf.module}", description=wf.doc,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_common_args(p, default_output=f"results/{wf.name}")
+    p.add_argument("--coupling", choices=CLI_COUPLING, default=None,
+                   help=f"coupling scheme (default {wf.default_coupling})")
+    p.add_argument("--mesh", default=None, metavar="FILE",
+                   help="structure mesh (gmsh .msh with 'clamped' and 'interface' groups)")
+    p.add_argument("--transport", choices=("inprocess", "mpi"), default=None,
+                   help="run fluid and structure in one process or as MPI processes")
+    p.add_argument("--solid-ranks", dest="solid_ranks", type=int, default=None,
+                   help="MPI ranks of the structure process (--transport mpi)")
+    if wf.replay:
+        p.add_argument("--replay", default=None, metavar="LOADS.h5",
+                       help="re-run only the structure from recorded loads (a one-way run's loads.h5)")
+    p.add_argument("--role", choices=("fluid", "solid"), default=None, help=argparse.SUPPRESS)
+    p.add_argument("--mesh-file", dest="mesh_file", default=None, help=argparse.SUPPRESS)
+    return p
+
+
+def _normalise_coupling(table) -> dict:
+    out = {}
+    for k, v in dict(table or {}).items():
+        key = str(k).replace("-", "_")
+        if key in out:
+            raise ConfigError(f"coupling.{key}: given twice (as {k!r} and its other spelling)")
+        out[key] = v
+    return out
+
+
+def resolve(wf: Workflow, args) -> dict:
+    """preset <- --config <- CLI flags <- --set; returns {section: dataclass}."""
+    from coupling.config import CouplingConfig, scheme_from_cli
+    from fluid.config import FluidConfig
+    from structure.config import StructureConfig
+    def norm(d):
+        if isinstance(d.get("coupling"), dict):
+            d["coupling"] = _normalise_coupling(d["coupling"])
+        return d
+    data = norm(read_toml(wf.preset))
+    if args.config:
+        data = merge(data, norm(read_toml(args.config)))
+    for sec in ("scene", "fluid", "structure", "coupling", "output"):
+        data.setdefault(sec, {})
+        if not isinstance(data[sec], dict):
+            raise ConfigError(f"[{sec}] must be a table")
+    if args.coupling is None and "scheme" not in data["coupling"]:
+        data["coupling"]["scheme"] = scheme_from_cli(wf.default_coupling)
+    for val, sec, key in ((args.dx, "fluid", "dx"), (args.dt, "fluid", "dt"),
+                          (args.t_end, "scene", "t_end"), (args.max_steps, "scene", "max_steps"),
+                          (args.mesh, "scene", "mesh"), (args.transport, "coupling", "transport"),
+                          (args.solid_ranks, "coupling", "solid_ranks")):
+        if val is not None:
+            data[sec][key] = val
+    if args.coupling is not None:
+        data["coupling"]["scheme"] = scheme_from_cli(args.coupling)
+    apply_overrides(data, args.overrides)
+    data["coupling"] = _normalise_coupling(data.get("coupling"))
+    schema = {"scene": wf.scene_cls, "fluid": FluidConfig, "structure": StructureConfig,
+              "coupling": CouplingConfig, "output": OutputConfig}
+    s = load_sections(schema, data)
+    if s["fluid"].dim != 2:
+        raise ConfigError(f"fluid.dim = {s['fluid'].dim}: the {wf.name} scene is 2-D")
+    if s["fluid"].dt_mode != "fixed":
+        raise ConfigError("fluid.dt_mode = 'adaptive': a coupled run needs a fixed fluid time step")
+    if not s["fluid"].expected_speed > 0:   # divergence detection on the scene's speed scale
+        s["fluid"] = dataclasses.replace(s["fluid"], expected_speed=wf.speed_scale(s["scene"], s["fluid"]))
+    return s
+
+
+# --- the solid side ------------------------------------------------------------------------------
+
+def make_solid_participant(sections: dict, mesh_file: Path, out_dir: Path, comm=None):
+    """The ElasticSolver as a participant that also writes ``structure.xdmf``."""
+    from mpi4py import MPI
+    from coupling.participants import SolidParticipant
+    from structure.solver import ElasticSolver
+    f, c = sections["fluid"], sections["coupling"]
+    dt_s = f.dt * c.window / c.subcycle
+    solver = ElasticSolver(sections["structure"], mesh_file, dt=dt_s, comm=comm or MPI.COMM_WORLD)
+    return WritingSolid(solver, out_dir / "structure.xdmf", sections["output"].xdmf_dt)
+
+
+class WritingSolid:
+    """:class:`coupling.participants.SolidParticipant` plus the structure XDMF.
+
+    A frame is written when the scheme asks for the energies: it does so exactly once per
+    accepted coupling window (and once at the start), so implicit sub-iterations are never
+    written. The last state is written by ``finalize``."""
+
+    name = "Solid"
+
+    def __init__(self, solver, xdmf_path: Path | None, xdmf_dt: float):
+        from coupling.participants import SolidParticipant
+        self._p = SolidParticipant(solver)
+        self.solver = solver
+        self.path, self.every = xdmf_path, float(xdmf_dt)
+        self._next = 0.0
+        self._last = None
+
+    t = property(lambda self: self.solver.t)
+    dt = property(lambda self: self.solver.dt)
+
+    def interface(self):
+        return self._p.interface()
+
+    def write_force(self, F):
+        self._p.write_force(F)
+
+    def advance(self, dt):
+        self._p.advance(dt)
+
+    def read_displacement(self):
+        return self._p.read_displacement()
+
+    def save_state(self):
+        return self._p.save_state()
+
+    def load_state(self, s):
+        self._p.load_state(s)
+
+    def energies(self):
+        e = self._p.energies()
+        self.write(force=False)
+        return e
+
+    def write(self, force=False):
+        if self.path is None:
+            return
+        t = self.solver.t
+        if t == self._last:
+            return
+        if force or (self.every > 0 and t >= self._next - 1e-9 * max(self.every, 1e-30)) or self._last is None:
+            self.solver.write_xdmf(self.path)
+            self._last = t
+            if self.every > 0:
+                while self._next <= t + 1e-12:
+                    self._next += self.every
+
+    def finalize(self):
+        try:
+            self.write(force=True)
+        finally:
+            self.solver.finalize()
+
+
+class TimedSolid:
+    """Forwards the participant protocol and adds up the wall time spent in the solid (including
+    the transport when it is remote)."""
+
+    name = "Solid"
+
+    def __init__(self, solid):
+        self.solid = solid
+        self.seconds = 0.0
+
+    def _t(self, name, *a):
+        t0 = time.perf_counter()
+        try:
+            return getattr(self.solid, name)(*a)
+        finally:
+            self.seconds += time.perf_counter() - t0
+
+    def interface(self):
+        return self._t("interface")
+
+    def write_force(self, F):
+        return self._t("write_force", F)
+
+    def advance(self, dt):
+        return self._t("advance", dt)
+
+    def read_displacement(self):
+        return self._t("read_displacement")
+
+    def energies(self):
+        return self._t("energies")
+
+    def save_state(self):
+        return self._t("save_state")
+
+    def load_state(self, s):
+        return self._t("load_state", s)
+
+    def finalize(self):
+        return self._t("finalize")
+
+
+def boundary_body(builder, name: str, face_x: float, y0: float, length: float, columns: int,
+                  side: int, kind=None) -> tuple[int, float]:
+    """A MOVING boundary-particle body behind a vertical wetted face at x = ``face_x`` spanning
+    y0..y0+length exactly: ``columns`` columns, dx apart, on the side away from the fluid
+    (``side`` = +1: the fluid is at x > face_x; -1: at x < face_x), and n = round(length/dx)
+    rows, spaced dy = length/n (within dx/(2n) of dx), so the particles cover the structure's
+    wetted face end to end and none projects beyond its ends. The outer column carries the
+    area dy and the unit normal into the fluid. Returns (rows, dy)."""
+    from fluid.geometry import MOVING
+    dx = builder.dx
+    n = max(1, int(round(length / dx)))
+    dy = length / n
+    ys = y0 + (np.arange(n) + 0.5) * dy
+    xs = face_x - side * (np.arange(columns) + 0.5) * dx
+    X, Y = np.meshgrid(xs, ys, indexing="ij")
+    x = np.c_[X.ravel(), Y.ravel()]
+    area = np.where(np.abs(x[:, 0] - xs[0]) < 0.25 * dx, dy, 0.0)
+    normal = np.zeros_like(x)
+    normal[area > 0, 0] = float(side)
+    builder.add(x, MOVING if kind is None else kind, name, area, normal)
+    return n, dy
+
+
+def _check_view(mapping):
+    """The mapping as :func:`coupling.participants.check_interface` reads it, with ``outside``
+    restricted to points whose clipped foot is an END of the interface (a corner node used by
+    one facet only). Work-around: ``coupling.mapping._closest_seg3`` marks a point whose
+    perpendicular foot falls exactly on a node shared by two P2 facets as outside both
+    (``inside = (x > 0) & (x < 1)``, strict), so particle rows level with a mesh node were
+    reported as lying "beyond the end of the structure's interface"."""
+    from types import SimpleNamespace
+    outside = np.asarray(mapping.outside, bool)
+    if mapping.facets.shape[1] in (2, 3) and mapping.nodes.shape[1] == 2 and outside.any():
+        corners = mapping.facets[:, :2].ravel()
+        cnt = np.bincount(corners, minlength=mapping.n_nodes)
+        ends = mapping.nodes[cnt == 1]
+        if len(ends):
+            scale = max(1.0, float(np.abs(mapping.nodes).max()))
+            d = np.min(np.linalg.norm(mapping.projected[:, None, :] - ends[None, :, :], axis=2), axis=1)
+            outside = outside & (d <= 1e-9 * scale)
+        else:
+            outside = np.zeros_like(outside)
+    return SimpleNamespace(nodes=mapping.nodes, distance=mapping.distance, projected=mapping.projected,
+                           outside=outside)
+
+
+def tip_index(nodes: np.ndarray, which: str) -> int:
+    """The interface node at the structure's free end: lowest (``min_y``) or highest (``max_y``)
+    node of the wet face (ties: the one nearest the mean x of the interface)."""
+    y = nodes[:, 1]
+    target = y.min() if which == "min_y" else y.max()
+    cand = np.flatnonzero(np.abs(y - target) <= 1e-9 * max(1.0, abs(target)))
+    xm = nodes[:, 0].mean()
+    return int(cand[np.argmin(np.abs(nodes[cand, 0] - xm))])
+
+
+# --- verdict and summary -------------------------------------------------------------------------
+
+def verdict(peak_disp: float, peak_vel: float, dx: float, speed: float, rho_f: float,
+            rho_s: float, L: float, t: float, remap_fraction: float) -> dict:
+    """Would one-way coupling serve this scene?
+
+    * the fluid sees the structure only through its particles: a peak interface displacement
+      below ``remap_fraction * dx`` (0.1 dx by default) moves no particle by a visible amount;
+    * the structure's peak interface velocity against the flow speed scale sqrt(2 g H): the wall
+      velocity the fluid would feel, below 5 % of the flow speed it does not change the loads;
+    * the added-mass ratio rho_f L / (rho_s t) (wetted length L, thickness t): above ~1 a
+      two-way coupling must be implicit (the explicit staggered scheme is unstable), so it
+      decides *how* to couple when one-way is not enough.
+    """
+    ratio = rho_f * L / (rho_s * t) if rho_s > 0 and t > 0 else math.inf
+    d_dx = peak_disp / dx if dx > 0 else math.inf
+    v_rel = peak_vel / speed if speed > 0 else math.inf
+    ok = bool(d_dx < remap_fraction and v_rel < 0.05)
+    if ok:
+        text = (f"one-way is enough: the peak interface displacement is {d_dx:.3g} dx "
+                f"(< {remap_fraction:g} dx: the fluid's particles would not see it) and the peak "
+                f"interface velocity is {100 * v_rel:.3g} % of the flow speed scale {speed:.3g} m/s "
+                f"(< 5 %)")
+    else:
+        why = []
+        if d_dx >= remap_fraction:
+            why.append(f"the peak interface displacement is {d_dx:.3g} dx (>= {remap_fraction:g} dx: "
+                       "the structure's motion changes the fluid's boundary)")
+        if v_rel >= 0.05:
+            why.append(f"the peak interface velocity is {100 * v_rel:.3g} % of the flow speed scale "
+                       f"{speed:.3g} m/s (>= 5 %)")
+        text = "two-way coupling is needed: " + "; ".join(why)
+        text += ("; the added-mass ratio rho_f L/(rho_s t) = %.3g %s" %
+                 (ratio, "> 1: use --coupling implicit (explicit staggering is unstable)"
+                  if ratio > 1 else "<= 1: explicit staggering may be stable"))
+    if ok:
+        text += f" (added-mass ratio rho_f L/(rho_s t) = {ratio:.3g}, which matters only for two-way)"
+    return {"one_way_ok": ok, "peak_displacement_over_dx": d_dx,
+            "peak_velocity_over_flow_speed": v_rel, "added_mass_ratio": ratio,
+            "flow_speed_scale": speed, "text": text}
+
+
+def _energy_balance(ssum: dict) -> dict:
+    W = ssum.get("interface_work", math.nan)
+    dE = ssum.get("solid_energy_change", math.nan)
+    rel = ssum.get("energy_balance_rel", math.nan)
+    return {"work_fluid_on_structure": W, "structure_energy_change": dE, "relative_mismatch": rel,
+            "text": ("work done by the fluid's interface forces on the structure (trapezoidal, "
+                     "per unit width, J/m) against the change of the structure's kinetic + strain "
+                     "(+ dissipated) energy; Newmark average acceleration conserves them exactly, "
+                     "so the mismatch measures the coupling's energy error")}
+
+
+# --- the fluid side: the loop --------------------------------------------------------------------
+
+def run_fluid_side(wf: Workflow, sections: dict, setup: SceneSetup, out: RunOutput, solid,
+                   solver=None, link=None) -> dict:
+    """The coupled loop in the fluid process; ``solid`` is a participant (in-process or
+    :class:`coupling.transport.RemoteSolid`) or None for ``scheme = "none"``.
+
+    Raises :class:`InputError` for a mesh that does not meet the fluid's boundary particles
+    (before any step). Faults during the run end it with ``status`` != "completed"."""
+    from tqdm import tqdm
+    from coupling.loads import LoadRecorder
+    from coupling.mapping import NearestSurfaceMap
+    from coupling.participants import FluidParticipant, check_interface
+    from coupling.protocol import CouplingError
+    from coupling.schemes import make_scheme
+    from coupling.transport import PeerError
+    from fluid.output import FluidOutputs, plot_series
+    from fluid.solver import PHASES, FluidDivergence, SPHSolver
+
+    scene, fcfg, ccfg, ocfg = sections["scene"], sections["fluid"], sections["coupling"], sections["output"]
+    wall0 = time.perf_counter()
+    if solver is None:
+        solver = SPHSolver(fcfg, setup.particles)
+    fp = FluidParticipant(solver, setup.boundary)
+    uses_solid = ccfg.scheme != "none"
+    timed = None
+    mapping = None
+    check = {}
+    if uses_solid:
+        timed = TimedSolid(solid)
+        itf = timed.interface()
+        mapping = NearestSurfaceMap(itf["nodes"], itf["facets"], fp.X0)
+        try:
+            check = check_interface(fp.X0, _check_view(mapping), solver.dx, ccfg.interface_tolerance)
+        except CouplingError as e:
+            raise InputError(f"bad structure mesh for this scene: {e}") from e
+        itip = tip_index(mapping.nodes, setup.tip)
+    fout = FluidOutputs(out, solver, gauges=setup.gauges, meters=[setup.boundary],
+                        snapshots=ocfg.snapshots, png=ocfg.png, extra_png=setup.extra_png)
+    tip_ts = out.timeseries(setup.tip_file, ["t", "ux", "uy"],
+                            "displacement of the structure's free end (interface node "
+                            "nearest the end) [m]; t [s]") if uses_solid else None
+    cpl_ts = out.timeseries("coupling.csv", ["t", "iterations", "residual", "omega", "work",
+                                             "interface_work", "solid_energy", "max_displacement",
+                                             "Fx", "Fy"],
+                            "per coupling window: sub-iterations, residual, relaxation, interface "
+                            "work [J/m], solid energy [J/m], max |u| [m], total force [N/m]")
+    recorder = LoadRecorder(out.path("loads.h5"), fp.X0) if ccfg.scheme == "one-way" else None
+    state = {"peak_vel": 0.0, "peak_tip": 0.0}
+
+    def on_window(sch, rep):
+        if uses_solid:
+            if rep.step % ocfg.sample_every == 0:
+                tip_ts.append([rep.t, sch.u[itip, 0], sch.u[itip, 1]])
+            vmax = float(np.sqrt((sch.v * sch.v).sum(axis=1)).max()) if sch.v.size else 0.0
+            state["peak_vel"] = max(state["peak_vel"], vmax)
+            state["peak_tip"] = max(state["peak_tip"], float(np.hypot(*sch.u[itip, :2])))
+        cpl_ts.append([rep.t, rep.iterations, rep.residual, rep.omega, rep.work, rep.interface_work,
+                       rep.solid_energy, rep.max_displacement, *rep.force_total[:2]])
+
+    scheme = make_scheme(ccfg, fp, timed, mapping, dt=solver.dt, dx=solver.dx, recorder=recorder,
+                         on_window=on_window)
+    if uses_solid:
+        tip_ts.append([scheme.t, scheme.u[itip, 0], scheme.u[itip, 1]])
+    t_end = scene.t_end
+    max_steps = scene.max_steps or None
+    k = ccfg.window
+    max_windows = None if max_steps is None else int(math.ceil(max_steps / k))
+    fout.sample()
+    next_snap = math.inf
+    if ocfg.snapshot_dt > 0:
+        fout.snapshot(wf.name)
+        next_snap = solver.t + ocfg.snapshot_dt
+    bar = tqdm(total=round(t_end, 6), unit="s", disable=not ocfg.progress, leave=False,
+               desc=f"{wf.name} [{ccfg.scheme}]",
+               bar_format="{desc} {percentage:3.0f}%|{bar}| t={n:.3f}/{total:.3f} s "
+                          "[{elapsed}<{remaining}{postfix}]")
+    status, error = "completed", None
+    steps0 = solver.step_count
+    t_first = None
+    timings0 = None
+    solid_s0 = 0.0
+    steps_first = 0
+    last_good = None
+    n_win = 0
+    try:
+        while scheme.t + 0.5 * scheme.window_dt <= t_end and (max_windows is None or n_win < max_windows):
+            last_good = (solver.t, solver.x.copy(), solver.v.copy(), solver.p.copy(), solver.kind.copy())
+            tw = time.perf_counter()
+            rep = scheme.advance()
+            n_win += 1
+            if t_first is None:
+                t_first = time.perf_counter()
+                first_s = t_first - tw
+                timings0 = dict(solver.timings)
+                solid_s0 = timed.seconds if timed else 0.0
+                steps_first = solver.step_count - steps0
+            if n_win % ocfg.sample_every == 0:
+                fout.sample()
+            if solver.t >= next_snap - 1e-9:
+                fout.snapshot(wf.name)
+                next_snap += ocfg.snapshot_dt
+            if ocfg.progress and (n_win % 10 == 0):
+                bar.n = round(min(solver.t, t_end), 6)
+                bar.set_postfix_str(f", {rep.iterations} it, |u|max {rep.max_displacement:.2e} m")
+    except FluidDivergence as e:
+        status, error = "diverged", f"fluid: {e}"
+    except PeerError as e:
+        status, error = "peer-failed", str(e)
+    except CouplingError as e:
+        status, error = "coupling-failed", str(e)
+    except KeyboardInterrupt:
+        status, error = "interrupted", "interrupted by the user (Ctrl-C)"
+    finally:
+        bar.close()
+    t_loop_end = time.perf_counter()
+    # -- flush and close everything computed ---------------------------------------------------
+    if status != "completed" and last_good is not None and fout.writer is not None:
+        fout.writer.write(*last_good)
+    elif ocfg.snapshot_dt > 0 and fout.png:
+        fout.snapshot(f"{wf.name} final")
+    fout.close()
+    out.flush()
+    try:
+        if recorder is not None:
+            recorder.close()
+        if uses_solid:
+            if status == "peer-failed":
+                pass                                      # nothing to tell a dead peer
+            elif status != "completed" and hasattr(solid, "abort"):
+                solid.abort(error or status)              # remote: the solid flushes and stops
+            else:
+                timed.finalize()
+        fp.finalize()
+    except Exception as e:  # finalising must not lose the summary
+        solver.warnings.append(f"finalize: {type(e).__name__}: {e}")
+    try:
+        fout.plots()
+        if uses_solid and ocfg.png:
+            plot_series(out.path(Path(setup.tip_file).with_suffix(".png").name), tip_ts, ["ux", "uy"],
+                        "displacement [m]", f"{wf.name}: free-end displacement")
+    except Exception as e:
+        solver.warnings.append(f"plotting failed: {e}")
+    out.flush()
+    # -- summary ----------------------------------------------------------------------------------
+    steps = solver.step_count - steps0
+    timed_steps = steps - steps_first
+    loop_wall = (t_loop_end - t_first) if t_first else 0.0
+    phases = {}
+    if timings0 is not None and timed_steps > 0:
+        phases = {p: 1e3 * (solver.timings[p] - timings0[p]) / timed_steps for p in PHASES}
+        phases["structure"] = 1e3 * ((timed.seconds if timed else 0.0) - solid_s0) / timed_steps
+        phases["coupling_other"] = max(0.0, 1e3 * loop_wall / timed_steps - sum(phases.values()))
+    ssum = scheme.summary()
+    F = fout.force.array()
+    peak_force = float(np.sqrt(F[:, 1] ** 2 + F[:, 2] ** 2).max()) if len(F) else 0.0
+    peak_fx = float(np.abs(F[:, 1]).max()) if len(F) else 0.0
+    P = fout.probes.array()
+    peak_p, peak_g = None, None
+    if P.shape[0] and P.shape[1] > 1 and np.isfinite(P[:, 1:]).any():
+        j = int(np.nanargmax(np.nanmax(P[:, 1:], axis=0)))
+        peak_p, peak_g = float(np.nanmax(P[:, 1 + j])), fout.probes.columns[1 + j]
+    elif P.shape[1] > 1:
+        peak_p, peak_g = 0.0, fout.probes.columns[1]       # the gauges stayed dry
+    peak_disp = float(ssum.get("peak_displacement", 0.0))
+    scfg = sections["structure"]
+    v = verdict(peak_disp, state["peak_vel"], solver.dx, setup.speed_scale, fcfg.rho0, scfg.rho,
+                setup.wetted_length, setup.thickness, ccfg.remap_fraction)
+    if not uses_solid:
+        v["one_way_ok"] = None
+        v["text"] = ("not assessed: --coupling none runs no structure (added-mass ratio "
+                     f"rho_f L/(rho_s t) = {v['added_mass_ratio']:.3g}); run one-way to see the "
+                     "structure's response")
+    summary = {
+        "scene": wf.name, "status": status, "error": error,
+        "coupling": ccfg.scheme, "transport": ccfg.transport, "solid_ranks": ccfg.solid_ranks,
+        "steps": steps, "t_end": solver.t, "particles": solver.n_particles,
+        "fluid_particles": solver.n_fluid, "removed_particles": solver.removed, "dt": solver.dt,
+        "dx": solver.dx, "wall_time_s": time.perf_counter() - wall0,
+        "first_window_s": first_s if t_first else None,
+        "ms_per_step": (1e3 * loop_wall / timed_steps) if timed_steps > 0 else None,
+        "phases_ms_per_step": phases,
+        "ppe_iterations_mean": solver.ppe_iterations / max(steps, 1),
+        "peak_force": peak_force, "peak_force_x": peak_fx,
+        "peak_force_meter": setup.boundary,
+        "peak_gauge_pressure": peak_p, "peak_gauge": peak_g,
+        "peak_displacement": peak_disp, "peak_tip_displacement": state["peak_tip"],
+        "peak_interface_velocity": state["peak_vel"],
+        "coupling_iterations_mean": float(ssum.get("iterations_mean", 0.0)),
+        "coupling_iterations_max": int(ssum.get("iterations_max", 0)),
+        "interface_energy_balance": _energy_balance(ssum),
+        "one_way_verdict": v,
+        "coupling_summary": ssum,
+        "interface_check": check,
+        "loads_recorded": recorder.records if recorder is not None else 0,
+        "scene_info": setup.info,
+        "warnings": list(solver.warnings),
+    }
+    out.write_summary(summary)
+    return summary
+
+
+# --- replay ----------------------------------------------------------------------------------------
+
+class _RoundedDt:
+    """Replay: recorded times are sums of the window dt, so their differences wobble in the last
+    bits; snap them to the solver's dt so ElasticSolver.advance does not refactorise its matrix
+    every step (it compares dt exactly)."""
+
+    def __init__(self, solid):
+        self.solid = solid
+
+    def advance(self, dt):
+        d0 = self.solid.dt
+        self.solid.advance(d0 if abs(dt - d0) <= 1e-9 * d0 else dt)
+
+    def __getattr__(self, k):
+        return getattr(self.solid, k)
+
+
+def run_replay(wf: Workflow, sections: dict, setup: SceneSetup, out: RunOutput, mesh_file: Path,
+               loads: Path) -> dict:
+    """Re-run only the structure from a one-way run's ``loads.h5`` on ``mesh_file``."""
+    from coupling.loads import LoadReplay
+    from coupling.mapping import NearestSurfaceMap
+    wall0 = time.perf_counter()
+    scene, ocfg = sections["scene"], sections["output"]
+    rp = LoadReplay(loads)
+    try:
+        n = len(rp)
+        if n == 0:
+            raise InputError(f"{loads}: no load records")
+        dt_rec = float(rp.t[0]) if n == 1 else float(np.median(np.diff(rp.t)))
+        if scene.max_steps:
+            n = min(n, scene.max_steps)
+        from structure.solver import ElasticSolver
+        solver = ElasticSolver(sections["structure"], mesh_file, dt=dt_rec)
+        solid = WritingSolid(solver, out.path("structure.xdmf"), ocfg.xdmf_dt)
+        itf = solid.interface()
+        mapping = NearestSurfaceMap(itf["nodes"], itf["facets"], rp.points)
+        itip = tip_index(mapping.nodes, setup.tip)
+        tip_ts = out.timeseries(setup.tip_file, ["t", "ux", "uy"],
+                                "replay: displacement of the structure's free end [m]; t [s]")
+        tip_ts.append([0.0, 0.0, 0.0])
+        e0 = solid.energies()
+        rec, app = [], []
+        peak, t_prev = 0.0, 0.0
+        t_steps = 0.0
+        rs = _RoundedDt(solid)
+        for i in range(n):
+            t = float(rp.t[i])
+            F = rp.forces(i)
+            Fn = mapping.conservative(F)
+            t1 = time.perf_counter()
+            solid.write_force(Fn)
+            rs.advance(t - t_prev)
+            u, _ = solid.read_displacement()
+            t_steps += time.perf_counter() - t1
+            solid.energies()
+            rec.append(F.sum(axis=0))
+            app.append(Fn.sum(axis=0))
+            peak = max(peak, float(np.sqrt((u * u).sum(axis=1)).max()))
+            if (i + 1) % ocfg.sample_every == 0:
+                tip_ts.append([t, u[itip, 0], u[itip, 1]])
+            t_prev = t
+        e1 = solid.energies()
+        solid.finalize()
+    finally:
+        rp.close()
+    out.flush()
+    rec, app = np.array(rec), np.array(app)
+    scale = max(float(np.abs(rec).max()), 1e-300)
+    cons = float(np.abs(app - rec).max()) / scale
+    mech = lambda e: e["kinetic"] + e["strain"] + e.get("dissipated", 0.0) - e.get("work_gravity", 0.0)  # noqa: E731
+    dE, W = mech(e1) - mech(e0), e1["work"] - e0["work"]
+    Fm = np.sqrt((rec ** 2).sum(axis=1))
+    if ocfg.png:
+        try:
+            from fluid.output import plot_series
+            plot_series(out.path(Path(setup.tip_file).with_suffix(".png").name), tip_ts, ["ux", "uy"],
+                        "displacement [m]", f"{wf.name} replay: free-end displacement")
+        except Exception:
+            pass
+    summary = {
+        "scene": wf.name, "mode": "replay", "status": "completed", "error": None,
+        "loads": str(loads), "mesh": str(mesh_file), "records": len(rp.t), "steps": n,
+        "t_end": t_prev, "dt": dt_rec, "particles": int(rp.points.shape[0]),
+        "wall_time_s": time.perf_counter() - wall0,
+        "ms_per_step": 1e3 * t_steps / n, "phases_ms_per_step": {"structure": 1e3 * t_steps / n},
+        "structure_dofs": solver.ndofs, "interface_nodes": int(mapping.n_nodes),
+        "force_total_recorded_last": rec[-1], "force_total_applied_last": app[-1],
+        "force_conservation_rel": cons,
+        "mapping_max_distance": float(mapping.distance.max()),
+        "peak_force": float(Fm.max()), "peak_gauge_pressure": None,
+        "peak_displacement": peak, "coupling_iterations_mean": 1.0,
+        "interface_energy_balance": {
+            "work_fluid_on_structure": W, "structure_energy_change": dE,
+            "relative_mismatch": abs(dE - W) / max(abs(W), abs(dE), 1e-300),
+            "text": "replayed loads: work of the mapped forces against the structure's energy"},
+        "one_way_verdict": verdict(peak, 0.0, float(setup.info.get("dx", math.nan)),
+                                   setup.speed_scale, sections["fluid"].rho0,
+                                   sections["structure"].rho, setup.wetted_length,
+                                   setup.thickness, sections["coupling"].remap_fraction),
+        "warnings": [],
+    }
+    out.write_summary(summary)
+    return summary
+
+
+# --- entry points ------------------------------------------------------------------------------------
+
+def _mesh_for(sections: dict, setup: SceneSetup, out_dir: Path, given: str | None = None) -> Path:
+    """The structure mesh: --mesh-file (MPI children) > scene.mesh > the default, built."""
+    if given:
+        return Path(given)
+    if sections["scene"].mesh:
+        return Path(sections["scene"].mesh)
+    return setup.build_mesh(out_dir / setup.mesh_name)
+
+
+def _print_summary(s: dict, out_dir) -> None:
+    keys = ("status", "steps", "t_end", "particles", "wall_time_s", "ms_per_step", "peak_force",
+            "peak_gauge_pressure", "peak_displacement", "coupling_iterations_mean")
+    for k in keys:
+        v = s.get(k)
+        if v is not None:
+            print(f"{k:26s} {v:.6g}" if isinstance(v, (int, float)) else f"{k:26s} {v}")
+    v = s.get("one_way_verdict")
+    if isinstance(v, dict):
+        print(f"{'one_way_verdict':26s} {v.get('text')}")
+    if s.get("error"):
+        print(f"error: {s['error']}", file=sys.stderr)
+    print(f"outputs in {out_dir}")
+
+
+def main(wf: Workflow, argv=None) -> int:
+    args = build_parser(wf).parse_args(argv)
+    if args.role:
+        return _child(wf, args)
+    from structure.mesh import MeshError, check_mesh
+    out_dir = Path(args.output_dir)
+    try:
+        sections = resolve(wf, args)
+        setup = wf.setup(sections)
+        ccfg = sections["coupling"]
+        replay = getattr(args, "replay", None)
+        needs_solid = ccfg.scheme != "none" or replay
+        if replay and not Path(replay).is_file():
+            raise InputError(f"--replay: load file not found: {replay}")
+        if replay and ccfg.transport == "mpi":
+            raise InputError("--replay runs only the structure, in this process: drop --transport mpi")
+        if sections["scene"].mesh and needs_solid:
+            check_mesh(sections["scene"].mesh)   # missing file, tags, dimension: before anything
+        out = RunOutput(out_dir)
+        out.write_config(sections, f"resolved configuration of this {wf.name} run "
+                                   f"(python -m {wf.module} --config config.toml repeats it)")
+        mesh_file = _mesh_for(sections, setup, out.dir) if needs_solid else None
+        if replay:
+            summary = run_replay(wf, sections, setup, out, mesh_file, Path(replay))
+        elif ccfg.transport == "mpi" and needs_solid:
+            return _launch(wf, sections, out, mesh_file)
+        else:
+            from fluid.solver import SPHSolver
+            solver = SPHSolver(sections["fluid"], setup.particles)
+            solid = make_solid_participant(sections, mesh_file, out.dir) if needs_solid else None
+            try:
+                summary = run_fluid_side(wf, sections, setup, out, solid, solver=solver)
+            except InputError:
+                if solid is not None:
+                    solid.solver.finalize()
+                raise
+    except (ConfigError, MeshError, InputError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return EXIT_INPUT
+    _print_summary(summary, out_dir)
+    return EXIT_OK if summary.get("status") == "completed" else EXIT_FAILED
+
+
+def _launch(wf: Workflow, sections: dict, out: RunOutput, mesh_file: Path) -> int:
+    """--transport mpi: start ``mpirun -n 1 <fluid> : -n N <solid>`` of this workflow."""
+    from coupling.protocol import CouplingError
+    from coupling.transport import launch_mpi
+    base = [sys.executable, "-m", wf.module, "--config", str(out.path("config.toml")),
+            "--output-dir", str(out.dir), "--mesh-file", str(mesh_file)]
+    live = sys.stderr.isatty()
+    summary_path = out.path("summary.json")
+    if summary_path.exists():
+        summary_path.unlink()
+    try:
+        proc = launch_mpi(base + ["--role", "fluid"], base + ["--role", "solid"],
+                          sections["coupling"].solid_ranks, capture=not live)
+        if not live and proc.stdout:
+            sys.stdout.write(proc.stdout)
+    except CouplingError as e:
+        s = json.loads(summary_path.read_text()) if summary_path.exists() else {}
+        print(f"error: {e}", file=sys.stderr)
+        if s.get("status") == "input-error":
+            return EXIT_INPUT
+        return EXIT_FAILED
+    s = json.loads(summary_path.read_text()) if summary_path.exists() else {}
+    if s.get("status") == "input-error":
+        print(f"error: {s.get('error')}", file=sys.stderr)
+        return EXIT_INPUT
+    return EXIT_OK if s.get("status") == "completed" else EXIT_FAILED
+
+
+def _wait_ready(link, timeout: float = 600.0, poll_s: float = 0.01):
+    """Fluid side: wait (polling, not spinning) for the solid's "built" message."""
+    from coupling.transport import PeerError
+    req = link.world.irecv(source=link.solid_root, tag=TAG_READY)
+    deadline = time.monotonic() + timeout
+    while True:
+        done, msg = req.test()
+        if done:
+            return msg
+        if time.monotonic() > deadline:
+            raise PeerError(f"the Solid process did not build its solver within {timeout:g} s")
+        time.sleep(poll_s)
+
+
+def _child(wf: Workflow, args) -> int:
+    """The Fluid or Solid process of an MPI run (reads the resolved config.toml)."""
+    from coupling.transport import RemoteSolid, abort_job, serve_solid, split_world
+    role = "Fluid" if args.role == "fluid" else "Solid"
+    link = split_world(role)
+    out = RunOutput(args.output_dir)
+    if role == "Solid":
+        solid = None
+        root = link.local.Get_rank() == 0
+        try:
+            sections = resolve(wf, args)
+            solid = make_solid_participant(sections, Path(args.mesh_file), out.dir, comm=link.local)
+        except BaseException as e:
+            if root:
+                link.world.send(("error", f"{type(e).__name__}: {e}"), dest=link.fluid_root, tag=TAG_READY)
+            abort_job(link, f"the structure could not be built: {type(e).__name__}: {e}")
+        if root:
+            link.world.send(("ok", None), dest=link.fluid_root, tag=TAG_READY)
+        try:
+            serve_solid(solid, link, timeout=sections["coupling"].peer_timeout_s)
+        except BaseException as e:
+            try:
+                solid.write(force=True)
+                solid.solver.finalize()
+            except Exception:
+                pass
+            abort_job(link, f"{type(e).__name__}: {e}")
+        return EXIT_OK
+    # Fluid
+    remote = None
+    try:
+        sections = resolve(wf, args)
+        setup = wf.setup(sections)
+        from fluid.solver import SPHSolver
+        solver = SPHSolver(sections["fluid"], setup.particles)
+        status, msg = _wait_ready(link)
+        if status != "ok":
+            out.write_summary({"scene": wf.name, "status": "input-error",
+                               "error": f"the Solid process failed to start: {msg}"})
+            abort_job(link, f"the Solid process failed to start: {msg}", code=2)
+        remote = RemoteSolid(link, timeout=sections["coupling"].peer_timeout_s)
+        summary = run_fluid_side(wf, sections, setup, out, remote, solver=solver, link=link)
+    except InputError as e:
+        out.write_summary({"scene": wf.name, "status": "input-error", "error": str(e)})
+        if remote is not None:
+            remote.abort(str(e))
+        abort_job(link, str(e), code=2)
+    except BaseException as e:
+        cause = f"{type(e).__name__}: {e}"
+        sys.stderr.write(traceback.format_exc())
+        if remote is not None:
+            remote.abort(cause)
+        abort_job(link, cause)
+    _print_summary(summary, args.output_dir)
+    if summary["status"] != "completed":
+        abort_job(link, summary.get("error") or summary["status"])
+    return EXIT_OK
