@@ -63,7 +63,10 @@ class CouplingConfig:
         return self.scheme in ("serial-explicit", "serial-implicit")
 
 
-def _normalise(table: Mapping[str, Any] | None) -> dict:
+def normalise_keys(table: Mapping[str, Any] | None) -> dict:
+    """A ``[coupling]`` table with preCICE's hyphenated spellings (``max-iterations``) turned
+    into field names; a key given in both spellings is an error. Apply it to each source
+    before merging sources."""
     out: dict = {}
     for k, v in dict(table or {}).items():
         key = str(k).replace("-", "_")
@@ -75,7 +78,7 @@ def _normalise(table: Mapping[str, Any] | None) -> dict:
 
 def load(table: Mapping[str, Any] | None) -> CouplingConfig:
     """The ``[coupling]`` TOML table -> :class:`CouplingConfig` (``max-iterations`` etc. accepted)."""
-    return from_dict(CouplingConfig, _normalise(table), "coupling")
+    return from_dict(CouplingConfig, normalise_keys(table), "coupling")
 
 
 def scheme_from_cli(flag: str) -> str:

@@ -93,7 +93,14 @@ def _closest_seg3(p, a, b, c, iters: int = 12):
         if np.any(better):
             x = np.where(better, xe, x)
             q = np.where(better[:, None], e, q)
-    inside = (x > 0.0) & (x < 1.0)
+    # perpendicular foot: strictly inside, or at an end node where the point does not lie
+    # beyond the curve's end (a foot exactly on a node shared by two facets is inside both)
+    t0 = -3.0 * a - b + 4.0 * c          # dq/dx at x = 0
+    t1 = a + 3.0 * b - 4.0 * c           # dq/dx at x = 1
+    tol = 1e-12 * np.einsum("ij,ij->i", t0, t0)
+    at0 = (x == 0.0) & (np.einsum("ij,ij->i", p - a, t0) >= -tol)
+    at1 = (x == 1.0) & (np.einsum("ij,ij->i", p - b, t1) <= tol)
+    inside = ((x > 0.0) & (x < 1.0)) | at0 | at1
     return q, x[:, None], inside
 
 

@@ -92,15 +92,18 @@ def cell_order(x, cell):
 
 
 @pjit
-def _count(x, h2, lo, ncell, cell, cid, cell_start, order, count):
+def _sweep(x, h, a, kind, ncell, cid, cell_start, order, fill, start, count, nbr, W, F):
+    """One pass over the 3^d cells around each particle. ``fill = False``: count the
+    neighbours of each particle into ``count``. ``fill = True``: write them from ``start[i]``
+    on (j ascending, by insertion) with their kernel values W and F."""
     n, dim = x.shape
-    r2max = 4.0 * h2
+    r2max = 4.0 * h * h
     for i in prange(n):
         c = cid[i]
         cx = c % ncell[0]
         cy = (c // ncell[0]) % ncell[1] if dim > 1 else 0
         cz = c // (ncell[0] * ncell[1]) if dim > 2 else 0
-        m = 0
+        m = start[i] if fill else 0
         for dz in range(-1, 2) if dim > 2 else range(0, 1):
             kz = cz + dz
             if kz < 0 or (dim > 2 and kz >= ncell[2]):
@@ -121,41 +124,9 @@ def _count(x, h2, lo, ncell, cell, cid, cell_start, order, count):
                     for d in range(dim):
                         t = x[i, d] - x[j, d]
                         r2 += t * t
-                    if r2 < r2max:
-                        m += 1
-        count[i] = m
-
-
-@pjit
-def _fill(x, h, a, kind, lo, ncell, cell, cid, cell_start, order, start, nbr, W, F):
-    n, dim = x.shape
-    r2max = 4.0 * h * h
-    for i in prange(n):
-        c = cid[i]
-        cx = c % ncell[0]
-        cy = (c // ncell[0]) % ncell[1] if dim > 1 else 0
-        cz = c // (ncell[0] * ncell[1]) if dim > 2 else 0
-        m = start[i]
-        for dz in range(-1, 2) if dim > 2 else range(0, 1):
-            kz = cz + dz
-            if kz < 0 or (dim > 2 and kz >= ncell[2]):
-                continue
-            for dy in range(-1, 2):
-                ky = cy + dy
-                if ky < 0 or ky >= ncell[1]:
-                    continue
-                kx0 = max(cx - 1, 0)
-                kx1 = min(cx + 1, ncell[0] - 1)
-                base = (kz * ncell[1] + ky) * ncell[0]
-                for s in range(cell_start[base + kx0], cell_start[base + kx1 + 1]):
-                    j = order[s]
-                    if j == i:
+                    if r2 >= r2max:
                         continue
-                    r2 = 0.0
-                    for d in range(dim):
-                        t = x[i, d] - x[j, d]
-                        r2 += t * t
-                    if r2 < r2max:
+                    if fill:
                         w, f = w_and_f(kind, math.sqrt(r2), h, a)
                         # insertion sort by j keeps every row ascending
                         k = m
@@ -167,7 +138,9 @@ def _fill(x, h, a, kind, lo, ncell, cell, cid, cell_start, order, start, nbr, W,
                         nbr[k] = j
                         W[k] = w
                         F[k] = f
-                        m += 1
+                    m += 1
+        if not fill:
+            count[i] = m
 
 
 def build(x, h, kernel_kind, alpha_value, out=None):
@@ -181,17 +154,21 @@ def build(x, h, kernel_kind, alpha_value, out=None):
     cell = 2.0 * h
     lo, ncell, cid, cell_start, order = cell_sort(x, cell)
     count = np.empty(n, np.int64)
-    _count(x, h * h, lo, ncell, cell, cid, cell_start, order, count)
     start = np.zeros(n + 1, np.int64)
-    np.cumsum(count, out=start[1:])
-    npair = int(start[-1])
     if out is None:
         out = {}
-    if out.get("nbr") is None or out["nbr"].shape[0] < npair:
+    if out.get("nbr") is None:
+        out["nbr"], out["W"], out["F"] = np.empty(16, np.int32), np.empty(16), np.empty(16)
+    _sweep(x, h, alpha_value, kernel_kind, ncell, cid, cell_start, order, False, start, count,
+           out["nbr"], out["W"], out["F"])
+    np.cumsum(count, out=start[1:])
+    npair = int(start[-1])
+    if out["nbr"].shape[0] < npair:
         cap = int(npair * 1.25) + 16
         out["nbr"] = np.empty(cap, np.int32)
         out["W"] = np.empty(cap)
         out["F"] = np.empty(cap)
     nbr, W, F = out["nbr"], out["W"], out["F"]
-    _fill(x, h, alpha_value, kernel_kind, lo, ncell, cell, cid, cell_start, order, start, nbr, W, F)
+    _sweep(x, h, alpha_value, kernel_kind, ncell, cid, cell_start, order, True, start, count,
+           nbr, W, F)
     return start, nbr[:npair], W[:npair], F[:npair]

@@ -28,7 +28,7 @@ from petsc4py import PETSc
 
 from fluid import kernels, neighbors, sph
 from fluid.config import FluidConfig
-from fluid.geometry import FLUID, MOVING, WALL
+from fluid.geometry import FLUID, MOVING
 
 PHASES = ("neighbours", "predictor", "ppe_assembly", "ppe_solve", "corrector")
 
@@ -113,6 +113,7 @@ class SPHSolver:
         self.ppe_iterations = 0
         self.last_ppe_iterations = 0
         self._pairs = {}
+        self._buffers: dict[str, np.ndarray] = {}
         self._bidx: dict[str, np.ndarray] = {}
         self._ksp = self._make_ksp()
         self.n_surface = 0
@@ -255,6 +256,14 @@ class SPHSolver:
         sph.wall_pressure(self.x, self.p, self.kind, acc_w, self.start, self.nbr, self.W,
                           self.g, self.cfg.rho0, self.p, self._wet)
 
+    def _work(self, name, shape, dtype=float):
+        """A reusable work array of ``shape`` (contents undefined)."""
+        a = self._buffers.get(name)
+        if a is None or a.shape != shape:
+            a = np.empty(shape, dtype)
+            self._buffers[name] = a
+        return a
+
     def _choose_dt(self):
         if self.cfg.dt_mode == "adaptive":
             vmax, _ = sph.max_speed(self.v, self.kind)
@@ -282,12 +291,14 @@ class SPHSolver:
         t1 = time.perf_counter()
         tm["neighbours"] += t1 - t0
 
-        vstar = np.empty_like(self.v)
-        divr = np.empty(n)
-        L = np.zeros((n, self.dim, self.dim))
-        L[:] = np.eye(self.dim)
-        rho = np.full(n, cfg.rho0)
-        gradC = np.zeros((n, self.dim))
+        # per-particle work arrays, reused between steps (reallocated when n changes);
+        # every entry the sweeps read is written first in this step (L and gradC: fluid only)
+        vstar = self._work("vstar", (n, self.dim))
+        divr = self._work("divr", (n,))
+        L = self._work("L", (n, self.dim, self.dim))
+        rho = self._work("rho", (n,))
+        rho.fill(cfg.rho0)
+        gradC = self._work("gradC", (n, self.dim))
         eta2 = 0.01 * self.h * self.h
         incremental = cfg.pressure_scheme == "incremental"
         if not incremental:
@@ -298,12 +309,12 @@ class SPHSolver:
         t2 = time.perf_counter()
         tm["predictor"] += t2 - t1
 
-        row_of = np.empty(n, np.int64)
+        row_of = self._work("row_of", (n,), np.int64)
         surface, nrow = sph.classify(self.kind, divr, cfg.surface_threshold * self.dim, self._wet,
                                      row_of)
         self.n_surface = int(surface.sum())
         self.surface = surface
-        div = np.empty(n)
+        div = self._work("div", (n,))
         form = {"corrected": 0, "difference": 1, "printed": 2}[cfg.divergence]
         sph.divergence(self.x, vstar, self.kind, row_of, self.start, self.nbr, self.F, L, self.V, form, div)
         self.div = div
@@ -315,7 +326,7 @@ class SPHSolver:
         indices = np.empty(nnz, PETSc.IntType)
         data = np.empty(nnz)
         b = np.empty(nrow)
-        scale = np.ones(n)
+        scale = self._work("scale", (n,))
         sph.ppe_fill(self.x, self.p, self.kind, row_of, self.start, self.nbr, self.F, self.V,
                      cfg.rho0, dt, div, rho / self.lattice_density, cfg.density_relaxation, cfg.laplacian == "normalised",
                      indptr, indices, data, b, scale)
@@ -325,7 +336,7 @@ class SPHSolver:
         fluid = self.kind == FLUID
         pc = np.zeros(n)
         fs = fluid & surface
-        pc[fs] = self._surface_pressure(fs, gradC, dt) - self.p[fs]
+        pc[fs] = self._surface_pressure(fs, gradC) - self.p[fs]
         if nrow:
             rows = row_of >= 0
             sol = np.ascontiguousarray(self.pc[rows]) if cfg.ppe.warm_start else np.zeros(nrow)
@@ -383,7 +394,7 @@ class SPHSolver:
             self._update_wall_pressure()
         tm["corrector"] += time.perf_counter() - t4
 
-    def _surface_pressure(self, fs, gradC, dt):
+    def _surface_pressure(self, fs, gradC):
         """Dirichlet value at free-surface particles. ``"zero"``: p = 0 at the particle.
         ``"half-spacing"``: p = 0 on the free surface, which lies dx/2 beyond the particle along
         the outward normal n = -grad C/|grad C|, so p_s = -rho0 g.n dx/2 (>= 0): the hydrostatic

@@ -420,8 +420,9 @@ class ElasticSolver:
     # -- time stepping --------------------------------------------------------------------------
     def advance(self, dt: float | None = None) -> None:
         """One step t_n -> t_{n+1} = t_n + dt with the held loads."""
-        if dt is not None and dt != self.dt:
+        if dt is not None and abs(dt - self.dt) > 1e-9 * self.dt:
             self._set_dt(dt)                        # refactorises: avoid changing dt often
+        # (a dt equal but for rounding, e.g. a difference of accumulated times, keeps the factors)
         dt = self.dt
         am, af, gamma = self.alpha_m, self.alpha_f, self.gamma
         c0, c1, c2 = self._c

@@ -190,3 +190,17 @@ def test_bad_input():
     M = NearestSurfaceMap(nodes, facets, nodes[:5])
     with pytest.raises(ValueError, match="nodal rows"):
         M.consistent(np.zeros((3, 2)))
+
+
+def test_p2_foot_on_a_shared_node_is_inside():
+    """A point whose perpendicular foot is exactly a node shared by two quadratic facets lies
+    on the surface (not 'outside'); a point beyond the interface's end is outside."""
+    from coupling.mapping import NearestSurfaceMap
+    nodes = np.array([[0.0, 0.0], [0.0, 1.0], [0.0, 0.5], [0.0, 2.0], [0.0, 1.5]])
+    facets = np.array([[0, 1, 2], [1, 3, 4]])
+    pts = np.array([[-0.01, 1.0], [-0.01, 2.3], [-0.01, 0.0]])
+    m = NearestSurfaceMap(nodes, facets, pts)
+    assert not m.outside[0]
+    assert m.outside[1]
+    assert not m.outside[2]
+    np.testing.assert_allclose(m.projected[0], [0.0, 1.0], atol=1e-12)

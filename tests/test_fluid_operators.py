@@ -110,8 +110,9 @@ def test_divergence_of_linear_field_interior_and_near_free_surface():
     assert np.max(np.abs(div_c)) < 1e-9
 
 
-def _laplacian(s, q):
-    """-(A q)/S from the real PPE assembly (no Dirichlet rows: every particle is a row)."""
+def _ppe_matrix(s, normalise=True):
+    """The real PPE assembly with every particle a row (no Dirichlet rows): (A, S)."""
+    from scipy.sparse import csr_matrix
     n = s.n_particles
     row_of = np.arange(n, dtype=np.int64)
     counts = np.empty(n, np.int64)
@@ -120,12 +121,16 @@ def _laplacian(s, q):
     np.cumsum(counts, out=indptr[1:])
     indices = np.empty(indptr[-1], np.int32)
     data = np.empty(indptr[-1])
-    b = np.empty(n)
     scale = np.ones(n)
     sph.ppe_fill(s.x, np.zeros(n), s.kind, row_of, s.start, s.nbr, s.F, s.V, 1000.0, 1e-3,
-                 np.zeros(n), np.full(n, 1000.0), 0.0, True, indptr, indices, data, b, scale)
-    from scipy.sparse import csr_matrix
-    A = csr_matrix((data, indices, indptr), shape=(n, n))
+                 np.zeros(n), np.full(n, 1000.0), 0.0, normalise, indptr, indices, data,
+                 np.empty(n), scale)
+    return csr_matrix((data, indices, indptr), shape=(n, n)), scale
+
+
+def _laplacian(s, q):
+    """-(A q)/S: eq. (7), normalised, from the real PPE assembly."""
+    A, scale = _ppe_matrix(s)
     assert abs(A - A.T).max() < 1e-12 * abs(A).max(), "the PPE matrix must be symmetric"
     return -(A @ q) / scale
 
@@ -152,19 +157,7 @@ def test_seed_laplacian_off_by_lattice_sum():
     geo = _geometry(s)
     x, y = s.x[:, 0], s.x[:, 1]
     interior = _interior(s)
-    n = s.n_particles
-    row_of = np.arange(n, dtype=np.int64)
-    counts = np.empty(n, np.int64)
-    sph.ppe_count(s.kind, row_of, s.start, s.nbr, counts)
-    indptr = np.zeros(n + 1, np.int32)
-    np.cumsum(counts, out=indptr[1:])
-    indices = np.empty(indptr[-1], np.int32)
-    data = np.empty(indptr[-1])
-    scale = np.ones(n)
-    sph.ppe_fill(s.x, np.zeros(n), s.kind, row_of, s.start, s.nbr, s.F, s.V, 1000.0, 1e-3,
-                 np.zeros(n), np.full(n, 1000.0), 0.0, False, indptr, indices, data, np.empty(n), scale)
-    from scipy.sparse import csr_matrix
-    A = csr_matrix((data, indices, indptr), shape=(n, n))
+    A, _ = _ppe_matrix(s, normalise=False)
     lap = -(A @ (x ** 2 + y ** 2))
     ratio = np.median(lap[interior]) / 4.0
     assert ratio == pytest.approx(np.median(geo["divr"][interior]) / 2.0, rel=1e-9)

@@ -133,24 +133,14 @@ def build_parser(wf: Workflow) -> argparse.ArgumentParser:
     return p
 
 
-def _normalise_coupling(table) -> dict:
-    out = {}
-    for k, v in dict(table or {}).items():
-        key = str(k).replace("-", "_")
-        if key in out:
-            raise ConfigError(f"coupling.{key}: given twice (as {k!r} and its other spelling)")
-        out[key] = v
-    return out
-
-
 def resolve(wf: Workflow, args) -> dict:
     """preset <- --config <- CLI flags <- --set; returns {section: dataclass}."""
-    from coupling.config import CouplingConfig, scheme_from_cli
+    from coupling.config import CouplingConfig, normalise_keys, scheme_from_cli
     from fluid.config import FluidConfig
     from structure.config import StructureConfig
     def norm(d):
         if isinstance(d.get("coupling"), dict):
-            d["coupling"] = _normalise_coupling(d["coupling"])
+            d["coupling"] = normalise_keys(d["coupling"])
         return d
     data = norm(read_toml(wf.preset))
     if args.config:
@@ -170,7 +160,7 @@ def resolve(wf: Workflow, args) -> dict:
     if args.coupling is not None:
         data["coupling"]["scheme"] = scheme_from_cli(args.coupling)
     apply_overrides(data, args.overrides)
-    data["coupling"] = _normalise_coupling(data.get("coupling"))
+    data["coupling"] = normalise_keys(data.get("coupling"))
     schema = {"scene": wf.scene_cls, "fluid": FluidConfig, "structure": StructureConfig,
               "coupling": CouplingConfig, "output": OutputConfig}
     s = load_sections(schema, data)
@@ -324,29 +314,6 @@ def boundary_body(builder, name: str, face_x: float, y0: float, length: float, c
     return n, dy
 
 
-def _check_view(mapping):
-    """The mapping as :func:`coupling.participants.check_interface` reads it, with ``outside``
-    restricted to points whose clipped foot is an END of the interface (a corner node used by
-    one facet only). Work-around: ``coupling.mapping._closest_seg3`` marks a point whose
-    perpendicular foot falls exactly on a node shared by two P2 facets as outside both
-    (``inside = (x > 0) & (x < 1)``, strict), so particle rows level with a mesh node were
-    reported as lying "beyond the end of the structure's interface"."""
-    from types import SimpleNamespace
-    outside = np.asarray(mapping.outside, bool)
-    if mapping.facets.shape[1] in (2, 3) and mapping.nodes.shape[1] == 2 and outside.any():
-        corners = mapping.facets[:, :2].ravel()
-        cnt = np.bincount(corners, minlength=mapping.n_nodes)
-        ends = mapping.nodes[cnt == 1]
-        if len(ends):
-            scale = max(1.0, float(np.abs(mapping.nodes).max()))
-            d = np.min(np.linalg.norm(mapping.projected[:, None, :] - ends[None, :, :], axis=2), axis=1)
-            outside = outside & (d <= 1e-9 * scale)
-        else:
-            outside = np.zeros_like(outside)
-    return SimpleNamespace(nodes=mapping.nodes, distance=mapping.distance, projected=mapping.projected,
-                           outside=outside)
-
-
 def tip_index(nodes: np.ndarray, which: str) -> int:
     """The interface node at the structure's free end: lowest (``min_y``) or highest (``max_y``)
     node of the wet face (ties: the one nearest the mean x of the interface)."""
@@ -443,7 +410,7 @@ def run_fluid_side(wf: Workflow, sections: dict, setup: SceneSetup, out: RunOutp
         itf = timed.interface()
         mapping = NearestSurfaceMap(itf["nodes"], itf["facets"], fp.X0)
         try:
-            check = check_interface(fp.X0, _check_view(mapping), solver.dx, ccfg.interface_tolerance)
+            check = check_interface(fp.X0, mapping, solver.dx, ccfg.interface_tolerance)
         except CouplingError as e:
             raise InputError(f"bad structure mesh for this scene: {e}") from e
         itip = tip_index(mapping.nodes, setup.tip)
@@ -614,22 +581,6 @@ def run_fluid_side(wf: Workflow, sections: dict, setup: SceneSetup, out: RunOutp
 
 # --- replay ----------------------------------------------------------------------------------------
 
-class _RoundedDt:
-    """Replay: recorded times are sums of the window dt, so their differences wobble in the last
-    bits; snap them to the solver's dt so ElasticSolver.advance does not refactorise its matrix
-    every step (it compares dt exactly)."""
-
-    def __init__(self, solid):
-        self.solid = solid
-
-    def advance(self, dt):
-        d0 = self.solid.dt
-        self.solid.advance(d0 if abs(dt - d0) <= 1e-9 * d0 else dt)
-
-    def __getattr__(self, k):
-        return getattr(self.solid, k)
-
-
 def run_replay(wf: Workflow, sections: dict, setup: SceneSetup, out: RunOutput, mesh_file: Path,
                loads: Path) -> dict:
     """Re-run only the structure from a one-way run's ``loads.h5`` on ``mesh_file``."""
@@ -658,14 +609,13 @@ def run_replay(wf: Workflow, sections: dict, setup: SceneSetup, out: RunOutput, 
         rec, app = [], []
         peak, t_prev = 0.0, 0.0
         t_steps = 0.0
-        rs = _RoundedDt(solid)
         for i in range(n):
             t = float(rp.t[i])
             F = rp.forces(i)
             Fn = mapping.conservative(F)
             t1 = time.perf_counter()
             solid.write_force(Fn)
-            rs.advance(t - t_prev)
+            solid.advance(t - t_prev)  # rounding-level dt changes keep the factorisation
             u, _ = solid.read_displacement()
             t_steps += time.perf_counter() - t1
             solid.energies()

@@ -9,13 +9,12 @@ it before anything runs, writes ``config.toml``, runs, and writes ``summary.json
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
 from dataclasses import dataclass
 from typing import Optional
 
 from workflows.cli import add_common_args
-from workflows.config import ConfigError, apply_overrides, load_sections, merge, read_toml, to_dict
+from workflows.config import ConfigError, apply_overrides, load_sections, merge, read_toml
 from workflows.output import RunOutput
 
 
