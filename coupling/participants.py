@@ -13,7 +13,22 @@ from .protocol import CouplingError
 __all__ = ["FluidParticipant", "SolidParticipant", "check_interface"]
 
 
-class FluidParticipant:
+class _SolverAdapter:
+    """What both adapters delegate unchanged to the wrapped solver (``self.solver``)."""
+
+    def save_state(self):
+        return self.solver.save_state()
+
+    def load_state(self, s):
+        self.solver.load_state(s)
+
+    def finalize(self):
+        fn = getattr(self.solver, "finalize", None)
+        if fn is not None:
+            fn()
+
+
+class FluidParticipant(_SolverAdapter):
     """``fluid.solver.SPHSolver`` as the ``Fluid`` participant, for one moving boundary.
 
     The interface points are the boundary's particles at their reference (initial) positions
@@ -64,19 +79,9 @@ class FluidParticipant:
     def read_displacement(self):
         raise NotImplementedError("the fluid is moved by the solid")
 
-    def save_state(self):
-        return self.solver.save_state()
-
-    def load_state(self, s):
-        self.solver.load_state(s)
-
-    def finalize(self):
-        fn = getattr(self.solver, "finalize", None)
-        if fn is not None:
-            fn()
 
 
-class SolidParticipant:
+class SolidParticipant(_SolverAdapter):
     """``structure.solver.ElasticSolver`` as the ``Solid`` participant."""
 
     name = "Solid"
@@ -120,16 +125,6 @@ class SolidParticipant:
     def energies(self):
         return {k: float(v) for k, v in self.solver.energies().items()}
 
-    def save_state(self):
-        return self.solver.save_state()
-
-    def load_state(self, s):
-        self.solver.load_state(s)
-
-    def finalize(self):
-        fn = getattr(self.solver, "finalize", None)
-        if fn is not None:
-            fn()
 
 
 def _where(x) -> str:
