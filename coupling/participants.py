@@ -51,6 +51,8 @@ class FluidParticipant(_SolverAdapter):
     t = property(lambda self: self.solver.t)
     dt = property(lambda self: self.solver.dt)
     dx = property(lambda self: self.solver.dx)
+    _adaptive = property(lambda self: getattr(getattr(self.solver, "cfg", None), "dt_mode",
+                                              "fixed") == "adaptive")
     dim = property(lambda self: self.solver.dim)
 
     def interface(self):
@@ -64,11 +66,42 @@ class FluidParticipant(_SolverAdapter):
                                 f"velocity {v.shape}, expected {self.X0.shape}")
         self.solver.set_boundary_motion(self.boundary, self.X0 + u, v)
 
+    #: coupling windows the CFL limit must allow a larger step before the step grows one level
+    calm_windows = 10
+
+    def next_dt(self):
+        """The fluid step for the next coupling window.
+
+        Fixed dt: the solver's. Adaptive (``fluid.dt_mode = "adaptive"``): a level
+        dt_max / m (m = 1, 2, 3, ...), the largest not above the solver's CFL/viscous/force
+        limit. It drops at once when the flow speeds up and grows one level after
+        ``calm_windows`` windows that would allow it, so the structure (whose time-stepping
+        matrix depends on dt) refactorises rarely; a step is the same for both participants."""
+        s = self.solver
+        if not self._adaptive:
+            return s.dt
+        dt_max = s.cfg.dt_max
+        m_need = max(1, int(np.ceil(dt_max / s.stable_dt() - 1e-9)))
+        m = getattr(self, "_m", None)
+        if m is None or m_need > m:
+            self._m, self._calm = m_need, 0
+        elif m_need < m:
+            self._calm += 1
+            if self._calm >= self.calm_windows:
+                self._m, self._calm = m - 1, 0
+        else:
+            self._calm = 0
+        return dt_max / self._m
+
     def advance(self, dt):
-        if abs(float(dt) - float(self.solver.dt)) > 1e-12 * abs(float(dt)):
+        s = self.solver
+        if self._adaptive:
+            s.step(float(dt))
+            return
+        if abs(float(dt) - float(s.dt)) > 1e-12 * abs(float(dt)):
             raise CouplingError(f"the coupling asks for a fluid step of {dt} s but the fluid "
-                                f"solver's dt is {self.solver.dt} s")
-        self.solver.step()
+                                f"solver's dt is fixed at {s.dt} s")
+        s.step()
 
     def read_force(self):
         return np.ascontiguousarray(self.solver.boundary_forces(self.boundary), dtype=np.float64)

@@ -76,6 +76,8 @@ class Scheme:
         self.dx = dx if dx is not None else getattr(fluid, "dx", None)
         self.recorder, self.on_window = recorder, on_window
         self.window_dt = self.dt * cfg.window
+        self.dt_min = self.dt
+        self.dt_changes = 0
         self.t = float(getattr(fluid, "t", 0.0) or 0.0)
         self.step_count = 0
         self.reports: list[StepReport] = []
@@ -171,8 +173,23 @@ class Scheme:
         """Solve one window; set self.u, self.v, self.force_points, self.force_nodes."""
         raise NotImplementedError
 
+    def _choose_dt(self) -> None:
+        """A fluid that adapts its step (``next_dt``) sets the window's dt for both sides."""
+        nd = getattr(self.fluid, "next_dt", None)
+        if nd is None:
+            return
+        dt = float(nd())
+        if not (dt > 0.0 and math.isfinite(dt)):
+            raise CouplingError(f"the fluid asks for a time step dt = {dt!r}")
+        if dt != self.dt:
+            self.dt = dt
+            self.window_dt = dt * self.cfg.window
+            self.dt_changes += 1
+        self.dt_min = min(self.dt_min, dt)
+
     def advance(self) -> StepReport:
         t0 = time.perf_counter()
+        self._choose_dt()
         it, res, conv, omega, work = self._iterate()
         self.step_count += 1
         self.t += self.window_dt
@@ -222,6 +239,7 @@ class Scheme:
             "unconverged_windows": len(self.unconverged),
             "unconverged_first": self.unconverged[:10],
             "remaps": self.remaps,
+            "dt_min": self.dt_min, "dt_last": self.dt, "dt_changes": self.dt_changes,
         }
         if self.uses_solid:
             e = self.reports[-1].solid_energy if self.reports else self.solid_energy0

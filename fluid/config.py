@@ -62,6 +62,7 @@ class FluidConfig:
     density_relaxation: float = 0.05
     shifting: Literal["none", "fickian"] = "fickian"
     shifting_coeff: float = 0.5
+    wall_gap: float = 0.5
     reorder_every: int = 20
     expected_speed: float = 0.0
     speed_limit_factor: float = 20.0
@@ -90,6 +91,8 @@ class FluidConfig:
             raise ConfigError(f"fluid.density_relaxation = {self.density_relaxation}: must be in [0, 1]")
         if self.shifting_coeff < 0:
             raise ConfigError(f"fluid.shifting_coeff = {self.shifting_coeff}: must be >= 0")
+        if not (0 <= self.wall_gap < 1):
+            raise ConfigError(f"fluid.wall_gap = {self.wall_gap}: must be in [0, 1) (fraction of dx; 0: off)")
         if self.reorder_every < 0:
             raise ConfigError(f"fluid.reorder_every = {self.reorder_every}: must be >= 0 (0: never)")
 

@@ -69,13 +69,15 @@ class SceneBuilder:
         return self.add(x, kind, boundary, area, normal)
 
     def tank(self, length, height, layers, boundaries=("left_wall", "bed", "right_wall"),
-             x0=0.0):
+             x0=0.0, open_left=False):
         """An open-top 2-D tank x0..x0+length, 0..height: left wall, bed, right wall, each
-        ``layers`` thick; the corners below the bed belong to the side walls (not wetted)."""
+        ``layers`` thick; the corners below the bed belong to the side walls (not wetted).
+        ``open_left``: no left wall (a flume outlet: water runs off the bed's end at x0)."""
         t = layers * self.dx
         left, bed, right = boundaries
-        self.box((x0 - t, 0.0), (x0, height), left, faces=["x+"])
-        self.box((x0 - t, -t), (x0, 0.0), left)
+        if not open_left:
+            self.box((x0 - t, 0.0), (x0, height), left, faces=["x+"])
+            self.box((x0 - t, -t), (x0, 0.0), left)
         self.box((x0, -t), (x0 + length, 0.0), bed, faces=["y+"])
         self.box((x0 + length, 0.0), (x0 + length + t, height), right, faces=["x-"])
         self.box((x0 + length, -t), (x0 + length + t, 0.0), right)

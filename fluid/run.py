@@ -91,6 +91,7 @@ def run(solver, outputs=None, t_end=1.0, max_steps=None, sample_every=1, snapsho
         particles=solver.n_particles,
         fluid_particles=solver.n_fluid,
         removed_particles=solver.removed,
+        wall_guard_events=solver.wall_guard_count,
         dt=solver.dt,
         wall_time_s=wall,
         first_step_s=first_step,

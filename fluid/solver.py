@@ -105,8 +105,9 @@ class SPHSolver:
         self.domain = (np.asarray(domain[0], float), np.asarray(domain[1], float))
         self.t = 0.0
         self.step_count = 0
-        self.dt = cfg.dt
+        self.dt = cfg.dt_max if cfg.dt_mode == "adaptive" else cfg.dt
         self.removed = 0
+        self.wall_guard_count = 0
         self.warnings: list[str] = []
         self._warned = set()
         self.timings = {k: 0.0 for k in PHASES}
@@ -264,27 +265,35 @@ class SPHSolver:
             self._buffers[name] = a
         return a
 
-    def _choose_dt(self):
-        if self.cfg.dt_mode == "adaptive":
-            vmax, _ = sph.max_speed(self.v, self.kind)
-            lim = self.dt_limits(max(vmax, 1e-12))
-            self.dt = min([self.cfg.dt_max] + list(lim.values()))
-        else:
-            vmax, _ = sph.max_speed(self.v, self.kind)
-            lim = self.cfg.cfl * self.h / vmax if vmax > 0 else math.inf
-            if self.dt > lim:
-                self._warn("dt-cfl-run", f"t = {self.t:.4g} s: fixed dt = {self.dt:g} s exceeds the "
-                           f"CFL limit {lim:.3g} s (max speed {vmax:.3g} m/s)")
+    def stable_dt(self) -> float:
+        """The largest dt the CFL, viscous and body-force limits allow now, capped by dt_max."""
+        vmax, _ = sph.max_speed(self.v, self.kind)
+        return min([self.cfg.dt_max] + list(self.dt_limits(max(vmax, 1e-12)).values()))
 
-    def step(self) -> None:
-        """Advance one time step of ``self.dt`` (adaptive: chosen first)."""
+    def _choose_dt(self, given=None):
+        """Adaptive: the stable dt; given (by a coupling scheme) or fixed: keep it, and warn
+        once when it breaks the CFL limit at the current maximum speed."""
+        if given is not None:
+            self.dt = float(given)
+        elif self.cfg.dt_mode == "adaptive":
+            self.dt = self.stable_dt()
+            return
+        vmax, _ = sph.max_speed(self.v, self.kind)
+        lim = self.cfg.cfl * self.h / vmax if vmax > 0 else math.inf
+        if self.dt > lim * (1 + 1e-9):
+            self._warn("dt-cfl-run", f"t = {self.t:.4g} s: dt = {self.dt:g} s exceeds the "
+                       f"CFL limit {lim:.3g} s (max speed {vmax:.3g} m/s)")
+
+    def step(self, dt: float | None = None) -> None:
+        """Advance one time step of ``self.dt`` (adaptive: chosen first), or of ``dt`` when
+        given (a coupling scheme that chooses the step for both participants)."""
         cfg = self.cfg
         tm = self.timings
         t0 = time.perf_counter()
         if cfg.reorder_every and self.step_count % cfg.reorder_every == 0:
             self._reorder()
         self._refresh_neighbours()
-        self._choose_dt()
+        self._choose_dt(dt)
         dt = self.dt
         self._update_wall_pressure()
         n = self.x.shape[0]
@@ -312,6 +321,7 @@ class SPHSolver:
         row_of = self._work("row_of", (n,), np.int64)
         surface, nrow = sph.classify(self.kind, divr, cfg.surface_threshold * self.dim, self._wet,
                                      row_of)
+        nrow = sph.anchor_clusters(self.x, self.kind, self.g, self.start, self.nbr, surface, row_of)
         self.n_surface = int(surface.sum())
         self.surface = surface
         div = self._work("div", (n,))
@@ -376,11 +386,18 @@ class SPHSolver:
 
         xnew = self.x.copy()
         vnew = self.v.copy()
+        guarded = self._work("guarded", (n,), np.int8)
         sph.corrector(self.x, self.v, vstar, self.p, pc, self.kind, row_of, surface, self.start,
                       self.nbr, self.F, L, self.V, cfg.rho0, dt, self.h,
                       cfg.gradient == "corrected", self.gscale, cfg.clamp_negative, gradC,
                       cfg.shifting_coeff if cfg.shifting == "fickian" else 0.0, self.dx,
-                      xnew, vnew)
+                      cfg.wall_gap, xnew, vnew, guarded)
+        ng = int(guarded.sum())
+        if ng:
+            self.wall_guard_count += ng
+            self._warn("wall-guard", f"t = {self.t + dt:.4g} s: the wall-gap guard stopped {ng} fluid "
+                       f"particle(s) closing in on a wall (dt too large for the impact speed?); "
+                       f"count in the summary as wall_guard_events")
         self.pc = pc
         self.v_prev = self.v
         self.v = vnew

@@ -160,6 +160,87 @@ def classify(kind, divr, threshold_divr, wet, row_of):
     return surface, nrow
 
 
+@njit
+def anchor_clusters(x, kind, g, start, nbr, surface, row_of):
+    """Give every cluster of PPE unknowns a Dirichlet anchor; returns the new row count.
+
+    The PPE matrix couples unknowns i, j that are neighbours; a connected cluster none of whose
+    rows touches a free-surface particle is a pure-Neumann problem: A is singular there and
+    CG diverges (measured: one fluid particle pressed into the bed behind the sabo plate, with
+    the 15 wet wall particles around it, broke the solve at t = 0.594 s). In each such cluster
+    the fluid particle highest against gravity becomes a free-surface (Dirichlet) particle,
+    which is where an enclosed pocket's free surface would be. Rows are renumbered."""
+    n, dim = x.shape
+    reached = np.zeros(n, np.bool_)
+    queue = np.empty(n, np.int64)
+    head = 0
+    tail = 0
+    for i in range(n):
+        if row_of[i] < 0:
+            continue
+        for k in range(start[i], start[i + 1]):
+            j = nbr[k]
+            if row_of[j] < 0 and kind[j] == 0:
+                reached[i] = True
+                queue[tail] = i
+                tail += 1
+                break
+    scan = 0
+    while True:
+        while head < tail:
+            i = queue[head]
+            head += 1
+            for k in range(start[i], start[i + 1]):
+                j = nbr[k]
+                if row_of[j] >= 0 and not reached[j]:
+                    reached[j] = True
+                    queue[tail] = j
+                    tail += 1
+        # an unreached unknown: flood its cluster, pin its highest fluid particle, reach it
+        seed = -1
+        while scan < n:
+            if row_of[scan] >= 0 and not reached[scan]:
+                seed = scan
+                break
+            scan += 1
+        if seed < 0:
+            break
+        best = -1
+        best_h = -np.inf
+        c0 = tail
+        reached[seed] = True
+        queue[tail] = seed
+        tail += 1
+        while head < tail:
+            i = queue[head]
+            head += 1
+            if kind[i] == 0:
+                hgt = 0.0
+                for d in range(dim):
+                    hgt -= g[d] * x[i, d]
+                if hgt > best_h:
+                    best_h = hgt
+                    best = i
+            for k in range(start[i], start[i + 1]):
+                j = nbr[k]
+                if row_of[j] >= 0 and not reached[j]:
+                    reached[j] = True
+                    queue[tail] = j
+                    tail += 1
+        if best >= 0:
+            surface[best] = True
+            row_of[best] = -1
+        else:  # wall particles only (no fluid): they drop out
+            for q in range(c0, tail):
+                row_of[queue[q]] = -1
+    nrow = 0
+    for i in range(n):
+        if row_of[i] >= 0:
+            row_of[i] = nrow
+            nrow += 1
+    return nrow
+
+
 @pjit
 def divergence(x, vstar, kind, row_of, start, nbr, F, L, V, form, out):
     """div u*_i for the PPE rows: form 0 corrected, 1 difference, 2 printed (eq. 8); wall rows
@@ -256,10 +337,21 @@ def ppe_fill(x, p, kind, row_of, start, nbr, F, V, rho0, dt, div, rho, alpha, no
 
 @pjit
 def corrector(x, v, vstar, p, pc, kind, row_of, surface, start, nbr, F, L, V, rho0, dt, h, correct, gscale, clamp,
-              gradC, shift_coeff, dx, xnew, vnew):
-    """Eq. (4)-(5) and the move; only fluid particles change here."""
+              gradC, shift_coeff, dx, wall_gap, xnew, vnew, guarded):
+    """Eq. (4)-(5) and the move; only fluid particles change here.
+
+    Wall-gap guard (``wall_gap`` = c > 0): a fluid particle may not close in on a wall particle
+    j to less than c dx within the step. With e = x_ij/r and the normal relative speed
+    w = (u_i - u_j).e < 0 (approaching), the move would end at r + dt w; if that is below c dx,
+    the approach speed is cut to max(r - c dx, 0)/dt (an inelastic collision with the wall,
+    tangential velocity kept: the MPS collision model of Koshizuka et al. restricted to walls).
+    It acts only on particles about to pierce a wall, which the wall pressure alone cannot stop
+    at CFL numbers near 0.5 (falling jets at 7 m/s, dt = 1e-3 s, measured in the sabo scene);
+    ``guarded[i]`` = 1 where it acted this step."""
     n, dim = x.shape
+    gap = wall_gap * dx
     for i in prange(n):
+        guarded[i] = 0
         if kind[i] != 0:
             continue
         grad = np.zeros(dim)
@@ -285,6 +377,30 @@ def corrector(x, v, vstar, p, pc, kind, row_of, surface, start, nbr, F, L, V, rh
         for d in range(dim):
             vnew[i, d] = vstar[i, d] - dt / rho0 * grad[d]
             speed2 += vnew[i, d] * vnew[i, d]
+        if gap > 0.0:
+            for k in range(start[i], start[i + 1]):
+                j = nbr[k]
+                if kind[j] == 0:
+                    continue
+                r2 = 0.0
+                w = 0.0
+                for d in range(dim):
+                    t = x[i, d] - x[j, d]
+                    r2 += t * t
+                    w += (vnew[i, d] - v[j, d]) * t
+                r = math.sqrt(r2)
+                if r <= 0.0 or w >= 0.0:
+                    continue
+                w /= r
+                if r + dt * w < gap:
+                    w_new = -max(r - gap, 0.0) / dt
+                    for d in range(dim):
+                        vnew[i, d] += (w_new - w) * (x[i, d] - x[j, d]) / r
+                    guarded[i] = 1
+            if guarded[i]:
+                speed2 = 0.0
+                for d in range(dim):
+                    speed2 += vnew[i, d] * vnew[i, d]
         p[i] = p[i] + pc[i]
         if clamp and p[i] < 0.0:
             p[i] = 0.0

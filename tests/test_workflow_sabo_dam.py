@@ -152,3 +152,28 @@ def test_bad_config_exits_2(tmp_path, capsys):
     assert "scene.plate_x" in capsys.readouterr().err
     assert run(tmp_path / "out2", "--set", "coupling.bogus=1") == 2
     assert "coupling.bogus" in capsys.readouterr().err
+
+
+def test_adaptive_step_is_shared_by_fluid_and_structure(tmp_path):
+    """Adaptive dt (the scene's default) in a coupled run: each window's dt is the fluid's
+    level dt_max/m, and the structure advances by the same dt (its tip series has the fluid's
+    times)."""
+    out = tmp_path / "adaptive"
+    assert run(out, "--max-steps", "4", "--set", "fluid.dt_max=0.004") == 0
+    s = summary(out)
+    c = s["coupling_summary"]
+    assert c["dt_min"] <= 0.004 and c["dt_last"] <= 0.004
+    m = 0.004 / c["dt_min"]
+    assert abs(m - round(m)) < 1e-9                       # a level dt_max/m
+    tip = csv(out / "plate_tip.csv")
+    t_fluid = csv(out / "force.csv")[:, 0]
+    np.testing.assert_allclose(tip[:, 0], t_fluid, rtol=0, atol=1e-12)
+    assert s["t_end"] == pytest.approx(tip[-1, 0], abs=1e-12)
+
+
+def test_dt_flag_means_a_fixed_step(tmp_path):
+    out = tmp_path / "fixed"
+    assert run(out, "--max-steps", "2", "--dt", "0.003") == 0
+    s = summary(out)
+    assert s["dt"] == 0.003 and s["coupling_summary"]["dt_changes"] == 0
+    assert 'dt_mode = "fixed"' in (out / "config.toml").read_text()

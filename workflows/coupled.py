@@ -157,6 +157,8 @@ def resolve(wf: Workflow, args) -> dict:
                           (args.solid_ranks, "coupling", "solid_ranks")):
         if val is not None:
             data[sec][key] = val
+    if args.dt is not None:      # --dt X is a fixed step X (--set fluid.dt_mode=... can override)
+        data["fluid"]["dt_mode"] = "fixed"
     if args.coupling is not None:
         data["coupling"]["scheme"] = scheme_from_cli(args.coupling)
     apply_overrides(data, args.overrides)
@@ -166,8 +168,6 @@ def resolve(wf: Workflow, args) -> dict:
     s = load_sections(schema, data)
     if s["fluid"].dim != 2:
         raise ConfigError(f"fluid.dim = {s['fluid'].dim}: the {wf.name} scene is 2-D")
-    if s["fluid"].dt_mode != "fixed":
-        raise ConfigError("fluid.dt_mode = 'adaptive': a coupled run needs a fixed fluid time step")
     if not s["fluid"].expected_speed > 0:   # divergence detection on the scene's speed scale
         s["fluid"] = dataclasses.replace(s["fluid"], expected_speed=wf.speed_scale(s["scene"], s["fluid"]))
     return s
@@ -181,7 +181,7 @@ def make_solid_participant(sections: dict, mesh_file: Path, out_dir: Path, comm=
     from coupling.participants import SolidParticipant
     from structure.solver import ElasticSolver
     f, c = sections["fluid"], sections["coupling"]
-    dt_s = f.dt * c.window / c.subcycle
+    dt_s = (f.dt_max if f.dt_mode == "adaptive" else f.dt) * c.window / c.subcycle
     solver = ElasticSolver(sections["structure"], mesh_file, dt=dt_s, comm=comm or MPI.COMM_WORLD)
     return WritingSolid(solver, out_dir / "structure.xdmf", sections["output"].xdmf_dt)
 
@@ -554,7 +554,8 @@ def run_fluid_side(wf: Workflow, sections: dict, setup: SceneSetup, out: RunOutp
         "scene": wf.name, "status": status, "error": error,
         "coupling": ccfg.scheme, "transport": ccfg.transport, "solid_ranks": ccfg.solid_ranks,
         "steps": steps, "t_end": solver.t, "particles": solver.n_particles,
-        "fluid_particles": solver.n_fluid, "removed_particles": solver.removed, "dt": solver.dt,
+        "fluid_particles": solver.n_fluid, "removed_particles": solver.removed,
+        "wall_guard_events": solver.wall_guard_count, "dt": solver.dt,
         "dx": solver.dx, "wall_time_s": time.perf_counter() - wall0,
         "first_window_s": first_s if t_first else None,
         "ms_per_step": (1e3 * loop_wall / timed_steps) if timed_steps > 0 else None,

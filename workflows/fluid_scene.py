@@ -65,6 +65,7 @@ def resolve(argv, name, scene_cls, defaults: dict, presets: dict | None = None, 
         flags.setdefault("fluid", {})["dx"] = args.dx
     if args.dt is not None:
         flags.setdefault("fluid", {})["dt"] = args.dt
+        flags["fluid"]["dt_mode"] = "fixed"   # --dt X is a fixed step X
     if args.t_end is not None:
         flags.setdefault("run", {})["t_end"] = args.t_end
     if args.max_steps is not None:

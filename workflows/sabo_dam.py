@@ -6,16 +6,21 @@ elastic plate clamped at the bed at the flume's LEFT end.
         [--dx DX] [--dt DT] [--t-end T] [--max-steps N] [--output-dir DIR]
         [--config FILE.toml] [--set section.key=value ...]
 
-Defaults (``workflows/scenes/sabo_dam.toml``): 1 cm particles, dt = 1e-3 s, one-way coupling,
+Defaults (``workflows/scenes/sabo_dam.toml``): 1 cm particles, dt <= 1e-3 s, one-way coupling,
 t_end = 1.5 s (the surge reaches the plate, hits it, overtops and reflects); ``--t-end 20`` is
 the full seed run. Exit codes: 0 done, 1 the run stopped (divergence, no convergence, a dead
 peer; outputs flushed), 2 bad config or mesh (before anything runs).
 
 Scene (``[scene]``, metres; x along the flume, y up; the bed is y = 0):
 
-* flume: x in [0, ``flume_length``] = [0, 1.5], side walls ``wall_height`` = 0.92 high, walls
-  ``fluid.wall_layers`` particle layers thick (3 at h = 1.3 dx) outside the fluid domain;
-* reservoir: a water block ``reservoir_width`` x ``reservoir_depth`` = 0.84 x 0.8 against the
+* flume: x in [0, ``flume_length``] = [0, 1.5], walls ``wall_height`` = 0.92 high,
+  ``fluid.wall_layers`` particle layers thick (3 at h = 1.3 dx) outside the fluid domain.
+  ``downstream = "open"`` (default): no wall at x = 0, the flume ends there: water that
+  overtops the plate falls onto the apron x in [0, plate_x - plate_thickness] and runs off its
+  end, and particles that leave the domain are removed (``removed_particles`` in the summary);
+  ``"closed"``: a wall at x = 0, the overflow fills the pocket behind the plate (a violent
+  plunging flow, not a lab flume);
+* reservoir: a water block ``reservoir_width`` x ``reservoir_depth`` = 0.88 x 0.8 against the
   RIGHT wall, held by a weir that simply isn't there: released at t = 0;
 * the plate (check dam): upstream (wetted) face at x = ``plate_x`` = 0.3, ``plate_height`` =
   0.3 high, ``plate_thickness`` = 0.02 thick (so it occupies x in [0.28, 0.30]), clamped at the
@@ -29,7 +34,10 @@ Scene (``[scene]``, metres; x along the flume, y up; the bed is y = 0):
   span the plate's height exactly (round(height/dx) rows, spacing height/rows); only the outer
   column on the wetted face carries area (the row spacing) and normal (+x). The particles move with the
   displacement of the wetted face at their projection onto it.
-* count at dx = 1 cm: 6,720 water + 1,110 wall particles = 7,830 (the seed: about 7,826).
+* count at dx = 1 cm: 7,040 water + 825 wall particles = 7,865 (the seed: about 7,826).
+* time step: adaptive by default, dt = dt_max/m (dt_max = 1e-3 s, the seed's) at CFL 0.2,
+  the same step for fluid and structure; ``--set fluid.dt_mode='"fixed"'`` runs the seed's fixed
+  1e-3 s, which breaks the CFL limit at the impact (6 m/s) and diverges there.
 
 Outputs (``--output-dir``, default ``results/sabo_dam``): ``config.toml``, ``summary.json``,
 ``probes.csv`` (gauge ``gauge_5cm``: pressure on the wetted face 5 cm above the bed; more with
@@ -55,11 +63,12 @@ from workflows import coupled
 class SaboScene:
     flume_length: float = 1.5
     wall_height: float = 0.92
-    reservoir_width: float = 0.84
+    reservoir_width: float = 0.88
     reservoir_depth: float = 0.8
     plate_x: float = 0.3               # x of the plate's wetted (upstream) face
     plate_height: float = 0.3
     plate_thickness: float = 0.02
+    downstream: str = "open"           # "open": the flume ends at x = 0 (outlet); "closed": a wall
     mesh: str = ""                     # "" = build meshes/sabo_plate.py in the output folder
     mesh_size: float = 0.005           # element size of the built mesh
     gauge_heights: dict = field(default_factory=lambda: {"gauge_5cm": 0.05})
@@ -72,6 +81,9 @@ class SaboScene:
             v = getattr(self, k)
             if not v > 0:
                 raise ConfigError(f"scene.{k} = {v!r}: must be > 0 [m or s]")
+        if self.downstream not in ("open", "closed"):
+            raise ConfigError(f"scene.downstream = {self.downstream!r}: allowed values: 'open' "
+                              "(the flume ends at x = 0 and overflow leaves), 'closed' (a wall at x = 0)")
         if self.max_steps < 0:
             raise ConfigError(f"scene.max_steps = {self.max_steps}: must be >= 0 (0: no limit)")
         if not (self.plate_thickness <= self.plate_x <= self.flume_length - self.reservoir_width):
@@ -98,7 +110,7 @@ def setup(sections: dict) -> coupled.SceneSetup:
     sc, f = sections["scene"], sections["fluid"]
     dx, L = f.dx, f.wall_layers
     b = SceneBuilder(dx)
-    b.tank(sc.flume_length, sc.wall_height, L)
+    b.tank(sc.flume_length, sc.wall_height, L, open_left=sc.downstream == "open")
     b.fluid_block((sc.flume_length - sc.reservoir_width, 0.0), (sc.flume_length, sc.reservoir_depth))
     body = max(L * dx, sc.plate_thickness)
     ncol = max(1, math.ceil(body / dx - 1e-9))
