@@ -22,10 +22,11 @@ CLI_SCHEMES = {"none": "none", "one-way": "one-way", "explicit": "serial-explici
 @dataclass(frozen=True)
 class CouplingConfig:
     scheme: Literal["none", "one-way", "serial-explicit", "serial-implicit"] = "serial-implicit"
-    acceleration: Literal["none", "aitken", "constant"] = "aitken"
+    acceleration: Literal["none", "aitken", "constant", "iqn-ils"] = "aitken"
     initial_relaxation: float = 0.5       # omega_0 (Aitken's first omega; the constant omega)
     max_iterations: int = 20              # sub-iterations per window (serial-implicit)
     convergence: float = 1e-4             # relative L2 of the displacement update
+    time_windows_reused: int = 8          # IQN-ILS: windows whose secant pairs are reused
     on_no_convergence: Literal["stop", "continue"] = "stop"
     window: int = 1                       # fluid steps per coupling window
     subcycle: int = 1                     # structure steps per window
@@ -40,6 +41,8 @@ class CouplingConfig:
             raise ConfigError(f"coupling.initial_relaxation: {self.initial_relaxation} must be in (0, 1]")
         if self.max_iterations < 1:
             raise ConfigError(f"coupling.max_iterations: {self.max_iterations} must be >= 1")
+        if self.time_windows_reused < 0:
+            raise ConfigError(f"coupling.time_windows_reused: {self.time_windows_reused} must be >= 0")
         if not (0.0 < self.convergence < 1.0):
             raise ConfigError(f"coupling.convergence: {self.convergence} must be in (0, 1) "
                               "(a relative tolerance)")

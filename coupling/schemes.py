@@ -308,25 +308,74 @@ class SerialExplicit(Scheme):
 
 class SerialImplicit(Scheme):
     """Staggered with sub-iterations: the fluid solves with a guess of the end-of-window
-    displacement, the solid answers; the guess is relaxed (Aitken, constant or none) until the
-    relative L2 change is below ``convergence`` or ``max_iterations`` is reached."""
+    displacement, the solid answers; the guess is relaxed until the relative L2 change is below
+    ``convergence`` or ``max_iterations`` is reached.
+
+    Accelerations, on the fixed point u = H(x) (x the displacement guess, H one fluid + solid
+    solve, r = H(x) - x):
+
+    - ``constant``: x <- x + omega0 r;  ``none``: omega0 = 1;
+    - ``aitken``: omega_k = -omega_{k-1} r_{k-1}.(r_k - r_{k-1}) / |r_k - r_{k-1}|^2;
+    - ``iqn-ils`` (Degroote et al. 2009, preCICE's IQN-ILS): the secant pairs
+      V = [r_k - r_{k-1}, ...], W = [H(x_k) - H(x_{k-1}), ...] of this window and of the last
+      ``time_windows_reused`` windows give the least-squares alpha = argmin |V alpha + r_k| and
+      x <- H(x_k) + W alpha (the first iteration of the first window: constant omega0). Reused
+      pairs carry the interface Jacobian (mostly added mass, nearly constant in time) from
+      window to window. IQN-ILS iterates on u alone: the wall velocity follows the guess by
+      Newmark's rule v = 2 (u - u_n)/dt - v_n, and the first guess is u_n + dt v_n.
+      Measured: on a smooth (linear) added-mass problem 2.0 iterations per window against
+      Aitken's 4.0 (tests/test_coupling_schemes.py); on the SPH elastic gate it did *worse*
+      than Aitken (windows unconverged after 30 iterations, the fluid diverged at t = 5 ms):
+      the particle fluid's response to the wall is not smooth enough for secants, so
+      ``aitken`` stays the default.
+    """
 
     name = "serial-implicit"
     two_way = True
+    iqn_filter = 1e-3     # IQN-ILS: drop secants whose QR diagonal is below this fraction
 
     def __init__(self, *a, **kw):
         super().__init__(*a, **kw)
         self.iteration_log: list[list[float]] = []   # residuals per window
+        self._iqn_history: list[tuple[list, list]] = []   # (V columns, W columns) per window
+
+    def _iqn_update(self, r, u, V_new, W_new):
+        """x_{k+1} = H(x_k) + W alpha, alpha = argmin |V alpha + r| (None: no pairs yet)."""
+        Vc = list(reversed(V_new))
+        Wc = list(reversed(W_new))
+        for Vh, Wh in reversed(self._iqn_history):
+            Vc.extend(reversed(Vh))
+            Wc.extend(reversed(Wh))
+        if not Vc:
+            return None
+        cap = max(1, min(len(Vc), r.size))
+        V = np.stack([c.ravel() for c in Vc[:cap]], axis=1)
+        W = np.stack([c.ravel() for c in Wc[:cap]], axis=1)
+        # QR with the columns that add little dropped (near-dependent secants)
+        Q, R = np.linalg.qr(V)
+        d = np.abs(np.diag(R))
+        keep = d > self.iqn_filter * (d.max() if d.size else 1.0)
+        if not keep.any():
+            return None
+        alpha = np.linalg.lstsq(V[:, keep], -r.ravel(), rcond=None)[0]
+        return u + (W[:, keep] @ alpha).reshape(u.shape)
 
     def _iterate(self):
         cfg = self.cfg
         # checkpoint
         cp_fluid = self.fluid.save_state()
         cp_solid = self.solid.save_state()
-        u0, F0_nodes = self.u, self.force_nodes
+        u0, v0, F0_nodes = self.u, self.v, self.force_nodes
         up0 = self._map_u(u0)
         ug, vg = self.u.copy(), self.v.copy()    # guess: the last accepted values
+        if cfg.acceleration == "iqn-ils":        # ... moved on at their velocity (consistent
+            ug = ug + self.window_dt * vg        # with vg(ug) below: vg = v0 here)
         r_old, omega = None, cfg.initial_relaxation
+        u_old = None
+        V_new, W_new = [], []
+        if getattr(self, "_iqn_dt", self.window_dt) != self.window_dt:
+            self._iqn_history.clear()     # the interface Jacobian depends on dt
+        self._iqn_dt = self.window_dt
         res, log = math.inf, []
         for k in range(1, cfg.max_iterations + 1):
             if k > 1:  # restore
@@ -347,6 +396,21 @@ class SerialImplicit(Scheme):
             if k == cfg.max_iterations:
                 break
             # relax
+            if cfg.acceleration == "iqn-ils":
+                if r_old is not None:
+                    V_new.append(r - r_old)
+                    W_new.append(u - u_old)
+                x_new = self._iqn_update(r, u, V_new, W_new)
+                r_old, u_old = r, u
+                omega = math.nan
+                if x_new is None:
+                    omega = cfg.initial_relaxation
+                    x_new = ug + omega * r
+                ug = x_new
+                # the wall's velocity as a function of the guess alone (Newmark's trapezoidal
+                # rule from the window's start), so that H depends on ug only
+                vg = (2.0 / self.window_dt) * (ug - u0) - v0
+                continue
             if cfg.acceleration == "none":
                 omega = 1.0
             elif cfg.acceleration == "constant" or r_old is None:
@@ -364,6 +428,10 @@ class SerialImplicit(Scheme):
         # accept
         conv = res <= cfg.convergence
         self.iteration_log.append(log)
+        if cfg.acceleration == "iqn-ils" and cfg.time_windows_reused > 0:
+            if V_new:
+                self._iqn_history.append((V_new, W_new))
+            del self._iqn_history[:-cfg.time_windows_reused]
         self.u, self.v, self.force_nodes = u, v, F
         self.force_points, self.u_points = Fp, up
         if not conv:

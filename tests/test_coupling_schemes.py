@@ -49,7 +49,7 @@ def test_config_defaults_and_hyphenated_keys():
 
 @pytest.mark.parametrize("table,word", [
     ({"scheme": "parallel-implicit"}, "allowed values"),
-    ({"acceleration": "iqn-ils"}, "acceleration"),
+    ({"acceleration": "iqn-imvj"}, "acceleration"),
     ({"max-iterations": 0}, "max_iterations"),
     ({"convergence": 2.0}, "convergence"),
     ({"initial_relaxation": 0.0}, "initial_relaxation"),
@@ -137,7 +137,7 @@ def test_added_mass_explicit_unstable_implicit_converges_aitken_faster():
     s.run(windows=100)
     u_exp = np.abs(s.u).max()
     runs = {}
-    for acc in ("aitken", "constant"):
+    for acc in ("aitken", "constant", "iqn-ils"):
         fl, so = added_mass_case()
         s = make_scheme(cfg(scheme="serial-implicit", acceleration=acc, convergence=1e-8,
                             **{"max-iterations": 100}), fl, so)
@@ -145,6 +145,8 @@ def test_added_mass_explicit_unstable_implicit_converges_aitken_faster():
         runs[acc] = (s.summary()["iterations_mean"], np.abs(s.u).max(), s.u.copy())
     print("explicit max|u|", u_exp, "implicit", runs)
     assert runs["aitken"][0] < 0.5 * runs["constant"][0]
+    assert runs["iqn-ils"][0] < runs["aitken"][0]      # secants reused across windows
+    assert np.abs(runs["iqn-ils"][2] - runs["aitken"][2]).max() <= 1e-6 * runs["aitken"][1]
     assert np.abs(runs["aitken"][2] - runs["constant"][2]).max() <= 1e-6 * runs["aitken"][1]
     assert u_exp > 1e3 * runs["aitken"][1]             # explicit blew up; implicit stays bounded
     assert runs["aitken"][1] < 2e-3                     # |F| <= 1 N, k = 1e3: |u| <= 2 F/k
