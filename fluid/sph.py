@@ -345,6 +345,9 @@ def corrector(x, v, vstar, p, pc, kind, row_of, surface, start, nbr, F, L, V, rh
     w = (u_i - u_j).e < 0 (approaching), the move would end at r + dt w; if that is below c dx,
     the approach speed is cut to max(r - c dx, 0)/dt (an inelastic collision with the wall,
     tangential velocity kept: the MPS collision model of Koshizuka et al. restricted to walls).
+    Only fast approaches count (more than 0.1 dx in the step): a slow drift is the pressure's
+    business, and holding slowly creeping free-surface particles at c dx was measured to
+    destabilise the a/40 Martin & Moyce run.
     It acts only on particles about to pierce a wall, which the wall pressure alone cannot stop
     at CFL numbers near 0.5 (falling jets at 7 m/s, dt = 1e-3 s, measured in the sabo scene);
     ``guarded[i]`` = 1 where it acted this step."""
@@ -392,7 +395,7 @@ def corrector(x, v, vstar, p, pc, kind, row_of, surface, start, nbr, F, L, V, rh
                 if r <= 0.0 or w >= 0.0:
                     continue
                 w /= r
-                if r + dt * w < gap:
+                if r + dt * w < gap and -dt * w > 0.1 * dx:
                     w_new = -max(r - gap, 0.0) / dt
                     for d in range(dim):
                         vnew[i, d] += (w_new - w) * (x[i, d] - x[j, d]) / r

@@ -8,9 +8,12 @@ Writes into ``--output-dir`` (default results/bench):
   exponent of time against N;
 - ``speed_accuracy.csv`` / ``.png``: Martin & Moyce front error against wall time for
   dx = a/10, a/20, a/40, fixed and adaptive dt;
-- ``structure_bench.csv`` from ``structure.bench.run_bench`` (gate P2, 3-D plate).
+- ``structure_bench.csv`` from ``structure.bench.run_bench`` (gate P2, 3-D plate);
+- ``coupled_bench.csv``: the sabo scene fluid-only, one-way, explicit and implicit two-way, and
+  the elastic gate: ms per step and the ratios to fluid-only and to explicit.
 
-Options: ``--quick`` (fewer steps, no 128k case), ``--skip-structure``, ``--skip-accuracy``.
+Options: ``--quick`` (fewer steps, no 128k case), ``--skip-structure``, ``--skip-accuracy``,
+``--skip-coupled``.
 """
 from __future__ import annotations
 
@@ -101,14 +104,23 @@ def scaling(out: Path, sizes, steps):
               f"{d['peak_rss_mb']:.0f} MB peak", flush=True)
     a = np.array(rows)
     expo = float(np.polyfit(np.log(a[:, 0]), np.log(a[:, 1]), 1)[0]) if len(a) > 1 else None
+    # memory per particle: the peak RSS growth from the smallest to the largest case (the
+    # interpreter, Numba, PETSc and the JIT code are a constant ~200 MB under both)
+    kb_pp = (float((a[-1, 2] - a[0, 2]) * 1024 / (a[-1, 0] - a[0, 0]))
+             if len(a) > 1 and a[-1, 0] > a[0, 0] else None)
+    (out / "fluid_scaling.json").write_text(json.dumps(
+        {"exponent": expo, "kb_per_particle": kb_pp,
+         "rows": [dict(zip(("particles", "ms_per_step", "peak_rss_mb", "ppe_iterations_mean"), r))
+                  for r in rows]}, indent=2))
     with open(out / "fluid_scaling.csv", "w") as f:
-        f.write(f"# ms per step against particle count; fitted exponent {expo}\n")
+        f.write(f"# ms per step against particle count; fitted exponent {expo}; "
+                f"memory {kb_pp} KB per particle (peak RSS growth, smallest to largest)\n")
         f.write("particles,ms_per_step,peak_rss_mb,ppe_iterations_mean\n")
         for r in rows:
             f.write(",".join(f"{v:.6g}" for v in r) + "\n")
     _chart(out / "fluid_scaling.png", a[:, 0], a[:, 1], "particles", "ms per step",
            f"fluid step time, exponent {expo:.2f}" if expo else "", loglog=True)
-    return dict(exponent=expo, rows=rows)
+    return dict(exponent=expo, kb_per_particle=kb_pp, rows=rows)
 
 
 def speed_accuracy(out: Path):
@@ -152,6 +164,51 @@ def speed_accuracy(out: Path):
     return rows
 
 
+def coupled_bench(out: Path, sabo_steps: int, gate_steps: int):
+    """Wall time per step of the sabo scene (1 cm, ~7,865 particles) from t = 0 through the
+    impact, fluid-only against one-way, explicit and implicit two-way, and of the elastic gate
+    (implicit, Aitken). Each run is its own process; ``coupled_bench.csv``."""
+    rows = []
+    runs = [("sabo_dam", c, sabo_steps) for c in ("none", "one-way", "explicit", "implicit")]
+    runs.append(("elastic_gate", "implicit", gate_steps))
+    for scene, c, steps in runs:
+        d = out / f"{scene}_{c}"
+        cmd = [sys.executable, "-m", f"workflows.{scene}", "--coupling", c, "--max-steps", str(steps),
+               "--output-dir", str(d), "--set", "output.progress=false", "--set", "output.png=false",
+               "--set", "output.snapshot_dt=0", "--set", "output.snapshots=false"]
+        r = subprocess.run(cmd, capture_output=True, text=True)
+        try:
+            s = json.loads((d / "summary.json").read_text())
+        except (OSError, ValueError):
+            print(f"  {scene} {c}: no summary (rc {r.returncode}) {r.stderr[-500:]}", file=sys.stderr)
+            continue
+        row = dict(scene=scene, coupling=c, steps=s["steps"], t_end=s["t_end"],
+                   particles=s["particles"], ms_per_step=s["ms_per_step"],
+                   iterations_mean=s.get("coupling_iterations_mean"), status=s["status"],
+                   error=s.get("error"))
+        rows.append(row)
+        print(f"  {scene} {c}: {row['ms_per_step']:.1f} ms/step over {row['steps']} steps "
+              f"(t = {row['t_end']:.3f} s), {row['iterations_mean']} iterations, {row['status']}",
+              flush=True)
+    base = {r["scene"]: r["ms_per_step"] for r in rows if r["coupling"] == "none"}
+    expl = {r["scene"]: r["ms_per_step"] for r in rows if r["coupling"] == "explicit"}
+    for r in rows:
+        b = base.get(r["scene"])
+        r["vs_fluid_only"] = r["ms_per_step"] / b if b and r["ms_per_step"] else None
+        e = expl.get(r["scene"])
+        r["vs_explicit"] = r["ms_per_step"] / e if e and r["ms_per_step"] else None
+    keys = ["scene", "coupling", "steps", "t_end", "particles", "ms_per_step", "vs_fluid_only",
+            "vs_explicit", "iterations_mean", "status", "error"]
+    with open(out / "coupled_bench.csv", "w") as f:
+        f.write("# coupled runs from t = 0: wall ms per fluid step (JIT warm-up excluded), "
+                "ratios to fluid-only and to explicit two-way\n")
+        f.write(",".join(keys) + "\n")
+        for r in rows:
+            f.write(",".join("" if r[k] is None else (f"{r[k]:.4g}" if isinstance(r[k], float) else
+                                                        str(r[k]).replace(",", ";")) for k in keys) + "\n")
+    return rows
+
+
 def _chart(path, x, y, xl, yl, title, loglog=False):
     import matplotlib
     matplotlib.use("Agg")
@@ -176,6 +233,7 @@ def main(argv=None):
     p.add_argument("--quick", action="store_true")
     p.add_argument("--skip-structure", action="store_true")
     p.add_argument("--skip-accuracy", action="store_true")
+    p.add_argument("--skip-coupled", action="store_true")
     a = p.parse_args(argv)
     out = Path(a.output_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -187,7 +245,7 @@ def main(argv=None):
     print("fluid, scaling:", flush=True)
     sizes = [2000, 8000, 32000] + ([] if a.quick else [128000])
     sc = scaling(out, sizes, 10 if a.quick else 30)
-    print(f"  exponent {sc['exponent']}", flush=True)
+    print(f"  exponent {sc['exponent']}, {sc['kb_per_particle']} KB per particle", flush=True)
     if not a.skip_accuracy:
         print("speed-accuracy (Martin & Moyce):", flush=True)
         speed_accuracy(out)
@@ -198,13 +256,9 @@ def main(argv=None):
             run_bench(out)
         except Exception as e:  # the fluid numbers stand on their own
             print(f"  structure bench failed: {e}", file=sys.stderr)
-    try:
-        from workflows import coupled  # noqa: F401
-        if hasattr(coupled, "bench"):
-            print("coupled:", flush=True)
-            coupled.bench(out)
-    except ImportError:
-        pass
+    if not a.skip_coupled:
+        print("coupled (sabo scene, elastic gate):", flush=True)
+        coupled_bench(out, sabo_steps=100 if a.quick else 400, gate_steps=20 if a.quick else 100)
     print(f"results in {out}")
     return 0
 
