@@ -405,10 +405,12 @@ class SPHSolver:
         self.t += dt
         self.step_count += 1
         self._check_health()
+        # wall pressure for p_{n+1} with this step's pairs (exact again after the next search),
+        # before escaped particles are removed: the pairs index the arrays as they are now (a
+        # step that removed a particle once left the walls at p = 0: the force meters and
+        # gauges read zero on that step)
+        self._update_wall_pressure()
         self._remove_escaped()
-        # wall pressure for p_{n+1} with the current pairs (exact again after the next search)
-        if self.x.shape[0] == self.start.shape[0] - 1:
-            self._update_wall_pressure()
         tm["corrector"] += time.perf_counter() - t4
 
     def _surface_pressure(self, fs, gradC):

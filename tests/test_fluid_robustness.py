@@ -158,3 +158,49 @@ def test_fixed_step_participant_rejects_another_dt():
     assert fp.next_dt() == 1e-3
     with pytest.raises(CouplingError, match="fixed"):
         fp.advance(5e-4)
+
+
+def test_adaptive_dt_follows_the_cfl_limit():
+    """dt_mode = "adaptive": each step takes min(dt_max, CFL, viscous, force limits) at the
+    speeds it starts from; a collapsing column speeds up, so dt falls."""
+    dx = 0.02
+    cfg = FluidConfig(dx=dx, dt_mode="adaptive", dt_max=4e-3, cfl=0.2)
+    sb = SceneBuilder(dx)
+    sb.fluid_block((0.0, 0.0), (0.2, 0.3))
+    sb.tank(0.8, 0.4, cfg.wall_layers)
+    s = SPHSolver(cfg, sb.build())
+    dts = []
+    for _ in range(60):
+        vmax, _ = sph.max_speed(s.v, s.kind)
+        expect = min(cfg.dt_max, *s.dt_limits(max(vmax, 1e-12)).values())
+        s.step()
+        assert s.dt == pytest.approx(expect, rel=1e-12)
+        dts.append(s.dt)
+    assert dts[0] == cfg.dt_max and dts[-1] < 0.8 * cfg.dt_max
+    assert s.t == pytest.approx(sum(dts), rel=1e-12)
+
+
+def test_force_meter_is_not_lost_on_a_step_that_removes_a_particle():
+    """A droplet leaves the domain while still water loads the bed: on the step that removes
+    it the bed's force meter must read the water's weight, not zero (it once read zero: the
+    walls' pressure was not updated on such steps)."""
+    dx = 0.02
+    cfg = FluidConfig(dx=dx, dt=2e-3)
+    sb = SceneBuilder(dx)
+    sb.fluid_block((0.0, 0.0), (0.2, 0.1))
+    sb.tank(0.2, 0.2, cfg.wall_layers)
+    sb.add([[0.6, -0.05]], FLUID)                     # a droplet beside the tank, falling out
+    scene = sb.build()
+    scene["v"] = np.zeros_like(scene["x"])
+    scene["v"][-1] = (0.0, -1.0)
+    s = SPHSolver(cfg, scene, domain=((-0.2, -0.1), (0.8, 0.5)))
+    prev = None
+    seen = False
+    for _ in range(60):
+        s.step()
+        f = s.boundary_force("bed")[1]
+        if s.removed and not seen:
+            seen = True
+            assert f == pytest.approx(prev, rel=0.2) and f < -0.5 * 1000 * 9.81 * 0.02
+        prev = f
+    assert seen
