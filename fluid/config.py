@@ -13,7 +13,7 @@ class PPEConfig:
     """The pressure-correction Poisson solve (PETSc KSP, options under ``prefix``)."""
     ksp: Literal["cg", "gmres", "bcgs"] = "cg"
     pc: Literal["icc", "jacobi", "sor", "hypre", "gamg", "none"] = "icc"
-    rtol: float = 1e-5     # 1e-7: same hydrostatic and Martin-Moyce numbers, 1.5x the iterations
+    rtol: float = 1e-7     # 1e-5 (1.5x fewer iterations) let the seed-size column diverge at 0.11 s
     atol: float = 1e-9
     max_it: int = 500
     warm_start: bool = True

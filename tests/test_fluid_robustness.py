@@ -204,3 +204,14 @@ def test_force_meter_is_not_lost_on_a_step_that_removes_a_particle():
             assert f == pytest.approx(prev, rel=0.2) and f < -0.5 * 1000 * 9.81 * 0.02
         prev = f
     assert seen
+
+
+def test_seed_size_column_holds_with_the_default_ppe_tolerance(tmp_path):
+    """The seed-size dam break (7,800 particles, dt = 1e-3) through t = 0.13 s with the
+    default PPE tolerance; with rtol = 1e-5 it was measured to diverge at t = 0.111 s (a
+    tolerance relative to the whole right side leaves the free-surface rows unconverged)."""
+    from workflows import dam_break
+    rc = dam_break.main(["--preset", "seed-size", "--max-steps", "130", "--output-dir",
+                         str(tmp_path), "--no-progress", "--set", "output.snapshots=false",
+                         "--set", "output.png=false"])
+    assert rc == 0

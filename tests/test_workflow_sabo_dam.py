@@ -177,3 +177,19 @@ def test_dt_flag_means_a_fixed_step(tmp_path):
     s = summary(out)
     assert s["dt"] == 0.003 and s["coupling_summary"]["dt_changes"] == 0
     assert 'dt_mode = "fixed"' in (out / "config.toml").read_text()
+
+
+def test_averaged_peaks(one_way):
+    from workflows.coupled import _peak_running_mean
+    t = np.arange(0.0, 0.1, 1e-3)
+    y = np.zeros_like(t)
+    y[50] = 1000.0                                   # a one-step spike: 1 ms of a 10 ms mean
+    assert _peak_running_mean(t, y, 0.01) == pytest.approx(100.0)
+    y[:] = 7.0
+    y[3] = np.nan                                    # a dry sample is skipped
+    assert _peak_running_mean(t, y, 0.01) == pytest.approx(7.0)
+    s = summary(one_way)
+    assert s["averaging_window_s"] == 0.01
+    assert 0 < s["peak_force_avg"] <= s["peak_force"] * (1 + 1e-12)
+    assert s["peak_gauge_pressure_avg"] is not None
+    assert s["peak_gauge_pressure_avg"] <= s["peak_gauge_pressure"] * (1 + 1e-12)

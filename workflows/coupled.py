@@ -366,6 +366,28 @@ def verdict(peak_disp: float, peak_vel: float, dx: float, speed: float, rho_f: f
             "flow_speed_scale": speed, "text": text}
 
 
+AVG_WINDOW_S = 0.01   # s, running mean for the *_avg peaks in summary.json
+
+
+def _peak_running_mean(t: np.ndarray, y: np.ndarray, window: float = AVG_WINDOW_S) -> float:
+    """max over time of the mean of y over the trailing ``window`` seconds (dry/NaN samples
+    skipped; a step-weighted mean, so a varying dt is handled)."""
+    t = np.asarray(t, float)
+    y = np.asarray(y, float)
+    ok = np.isfinite(y)
+    t, y = t[ok], y[ok]
+    if t.size < 2:
+        return float(y.max()) if y.size else 0.0
+    w = np.diff(t, prepend=t[0])                       # each sample stands for its step
+    cw = np.concatenate([[0.0], np.cumsum(w)])
+    cy = np.concatenate([[0.0], np.cumsum(w * y)])
+    lo = np.searchsorted(t, t - window, side="right")
+    hi = np.arange(1, t.size + 1)
+    den = cw[hi] - cw[lo]
+    m = np.where(den > 0, (cy[hi] - cy[lo]) / np.where(den > 0, den, 1.0), y)
+    return float(m.max())
+
+
 def _energy_balance(ssum: dict) -> dict:
     W = ssum.get("interface_work", math.nan)
     dE = ssum.get("solid_energy_change", math.nan)
@@ -541,6 +563,11 @@ def run_fluid_side(wf: Workflow, sections: dict, setup: SceneSetup, out: RunOutp
         peak_p, peak_g = float(np.nanmax(P[:, 1 + j])), fout.probes.columns[1 + j]
     elif P.shape[1] > 1:
         peak_p, peak_g = 0.0, fout.probes.columns[1]       # the gauges stayed dry
+    # the peaks of the running means over AVG_WINDOW_S (how a lab force meter or pressure
+    # gauge with a finite response reads an impact; the raw series keeps every spike)
+    peak_force_avg = _peak_running_mean(F[:, 0], np.sqrt(F[:, 1] ** 2 + F[:, 2] ** 2)) if len(F) else 0.0
+    peak_p_avg = (_peak_running_mean(P[:, 0], P[:, fout.probes.columns.index(peak_g)])
+                  if peak_g is not None and len(P) else None)
     peak_disp = float(ssum.get("peak_displacement", 0.0))
     scfg = sections["structure"]
     v = verdict(peak_disp, state["peak_vel"], solver.dx, setup.speed_scale, fcfg.rho0, scfg.rho,
@@ -564,6 +591,8 @@ def run_fluid_side(wf: Workflow, sections: dict, setup: SceneSetup, out: RunOutp
         "peak_force": peak_force, "peak_force_x": peak_fx,
         "peak_force_meter": setup.boundary,
         "peak_gauge_pressure": peak_p, "peak_gauge": peak_g,
+        "averaging_window_s": AVG_WINDOW_S, "peak_force_avg": peak_force_avg,
+        "peak_gauge_pressure_avg": peak_p_avg,
         "peak_displacement": peak_disp, "peak_tip_displacement": state["peak_tip"],
         "peak_interface_velocity": state["peak_vel"],
         "coupling_iterations_mean": float(ssum.get("iterations_mean", 0.0)),
