@@ -12,7 +12,10 @@ from workflows.config import ConfigError
 class PPEConfig:
     """The pressure-correction Poisson solve (PETSc KSP, options under ``prefix``)."""
     ksp: Literal["cg", "gmres", "bcgs"] = "cg"
-    pc: Literal["icc", "jacobi", "sor", "hypre", "gamg", "none"] = "icc"
+    # "auto": ICC below auto_threshold unknowns, hypre BoomerAMG above (measured on the dam
+    # break: ICC 24 ms vs AMG 26 ms at 6.9k unknowns; 1.73 s (188 it) vs 0.43 s (9 it) at 123k)
+    pc: Literal["auto", "icc", "jacobi", "sor", "hypre", "gamg", "none"] = "auto"
+    auto_threshold: int = 30000
     rtol: float = 1e-7     # 1e-5 (1.5x fewer iterations) let the seed-size column diverge at 0.11 s
     atol: float = 1e-9
     max_it: int = 500
@@ -24,6 +27,8 @@ class PPEConfig:
             raise ConfigError(f"fluid.ppe.rtol = {self.rtol}: must be in (0, 1)")
         if self.atol < 0:
             raise ConfigError(f"fluid.ppe.atol = {self.atol}: must be >= 0")
+        if self.auto_threshold < 1:
+            raise ConfigError(f"fluid.ppe.auto_threshold = {self.auto_threshold}: must be >= 1")
         if self.max_it < 1:
             raise ConfigError(f"fluid.ppe.max_it = {self.max_it}: must be >= 1")
 

@@ -116,26 +116,56 @@ class SPHSolver:
         self._pairs = {}
         self._buffers: dict[str, np.ndarray] = {}
         self._bidx: dict[str, np.ndarray] = {}
-        self._ksp = self._make_ksp()
+        self._ksp = None      # made at the first solve, when the PPE size is known
         self.n_surface = 0
         self._check_dt_limits(cfg.expected_speed)
         self._refresh_neighbours()
         self._update_wall_pressure()
 
     # --- set-up -----------------------------------------------------------------------------
-    def _make_ksp(self):
+    #: BoomerAMG settings for the PPE (2-D Laplacian-like, ~20 neighbours a row): HMIS
+    #: coarsening with extended+i interpolation and one aggressive level keep the hierarchy
+    #: light; set under the PPE's own prefix, only where the user has not set them.
+    HYPRE_OPTIONS = {"pc_hypre_boomeramg_coarsen_type": "HMIS",
+                     "pc_hypre_boomeramg_interp_type": "ext+i",
+                     "pc_hypre_boomeramg_P_max": 4, "pc_hypre_boomeramg_agg_nl": 1,
+                     "pc_hypre_boomeramg_strong_threshold": 0.25}
+
+    def _pc_for(self, nrow: int) -> str:
+        """The preconditioner for a PPE of ``nrow`` unknowns (``pc = "auto"``: by size, with
+        10 % hysteresis around the threshold)."""
+        c = self.cfg.ppe
+        if c.pc != "auto":
+            return c.pc
+        cur = getattr(self, "_pc_kind", None)
+        lo, hi = 0.9 * c.auto_threshold, 1.1 * c.auto_threshold
+        if cur == "hypre" and nrow >= lo or cur == "icc" and nrow < hi:
+            return cur
+        return "hypre" if nrow >= c.auto_threshold else "icc"
+
+    def _make_ksp(self, pc="icc"):
         c = self.cfg.ppe
         ksp = PETSc.KSP().create(comm=PETSc.COMM_SELF)
         ksp.setOptionsPrefix(c.prefix)
         ksp.setType(c.ksp)
-        ksp.getPC().setType(c.pc)
-        if c.pc == "hypre":
+        ksp.getPC().setType(pc)
+        set_keys = []
+        if pc == "hypre":
             ksp.getPC().setHYPREType("boomeramg")
+            opts = PETSc.Options()
+            for k, v in self.HYPRE_OPTIONS.items():
+                if not opts.hasName(c.prefix + k):
+                    opts[c.prefix + k] = v
+                    set_keys.append(c.prefix + k)
         ksp.setTolerances(rtol=c.rtol, atol=c.atol, max_it=c.max_it)
         ksp.setInitialGuessNonzero(c.warm_start)
         ksp.setNormType(PETSc.KSP.NormType.UNPRECONDITIONED if c.ksp == "cg" else
                         PETSc.KSP.NormType.DEFAULT)
         ksp.setFromOptions()  # users may override with -fluid_ppe_... options
+        opts = PETSc.Options()
+        for k in set_keys:    # leave the options database as it was
+            opts.delValue(k)
+        self._pc_kind = pc
         return ksp
 
     def _warn(self, key, msg):
@@ -354,24 +384,34 @@ class SPHSolver:
                                                comm=PETSc.COMM_SELF)
             bv = PETSc.Vec().createWithArray(b, comm=PETSc.COMM_SELF)
             xv = PETSc.Vec().createWithArray(sol, comm=PETSc.COMM_SELF)
-            if nrow != getattr(self, "_ksp_rows", nrow):
+            kind = self._pc_for(nrow)
+            if self._ksp is None or kind != self._pc_kind:
+                if self._ksp is not None:
+                    self._ksp.destroy()
+                self._ksp = self._make_ksp(kind)
+            elif nrow != getattr(self, "_ksp_rows", nrow):
                 self._ksp.reset()  # PETSc cannot change operator sizes in place
             self._ksp_rows = nrow
             self._ksp.setOperators(A)
             self._ksp.solve(bv, xv)
             reason = self._ksp.getConvergedReason()
-            if reason < 0 and self.cfg.ppe.pc != "jacobi":
+            if reason < 0 and self._pc_kind != "jacobi":
                 # an incomplete factorisation can break down on a badly shaped particle
                 # cluster: retry this step once with Jacobi from a zero guess
-                self._warn("ppe-retry", f"t = {self.t:.4g} s: PPE with pc={self.cfg.ppe.pc} failed "
+                self._warn("ppe-retry", f"t = {self.t:.4g} s: PPE with pc={self._pc_kind} failed "
                            f"(KSP reason {reason}); retried with Jacobi")
-                pc_obj = self._ksp.getPC()
-                pc_obj.setType("jacobi")
+                kind = self._pc_kind
+                self._ksp.getPC().setType("jacobi")
                 sol[:] = 0.0
                 self._ksp.solve(bv, xv)
                 reason = self._ksp.getConvergedReason()
-                pc_obj.setType(self.cfg.ppe.pc)
-            its = self._ksp.getIterationNumber()
+                its = self._ksp.getIterationNumber()
+                resid = self._ksp.getResidualNorm()
+                self._ksp.destroy()                    # back to the configured preconditioner
+                self._ksp = self._make_ksp(kind)
+            else:
+                its = self._ksp.getIterationNumber()
+                resid = self._ksp.getResidualNorm()
             self.last_ppe_iterations = its
             self.ppe_iterations += its
             A.destroy(); bv.destroy(); xv.destroy()
@@ -379,7 +419,7 @@ class SPHSolver:
                 raise FluidDivergence(
                     f"PPE did not converge at step {self.step_count + 1}, t = {self.t + dt:.5g} s: "
                     f"KSP reason {reason} after {its} iterations "
-                    f"(residual {self._ksp.getResidualNorm():.3g}, {nrow} unknowns)")
+                    f"(residual {resid:.3g}, {nrow} unknowns)")
             pc[rows] = sol
         t4 = time.perf_counter()
         tm["ppe_solve"] += t4 - t3
@@ -455,4 +495,6 @@ class SPHSolver:
         return int(np.count_nonzero(self.kind == FLUID))
 
     def finalize(self):
-        self._ksp.destroy()
+        if self._ksp is not None:
+            self._ksp.destroy()
+            self._ksp = None

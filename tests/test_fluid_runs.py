@@ -176,3 +176,30 @@ def test_moving_boundary_api():
                               np.zeros_like(s.boundary_positions("left_wall")))
     with pytest.raises(KeyError):
         s.boundary_positions("nope")
+
+
+def test_ppe_auto_preconditioner_by_size():
+    """pc = "auto": ICC for small systems, BoomerAMG above ``auto_threshold`` unknowns; both
+    solve the same PPE to the tolerance (pressures agree to ~rtol), hysteresis at the switch."""
+    import dataclasses
+    from fluid.config import PPEConfig
+
+    def run(**ppe):
+        cfg = FluidConfig(dx=0.02, dt=2e-3, ppe=PPEConfig(**ppe))
+        sb = SceneBuilder(0.02)
+        sb.fluid_block((0.0, 0.0), (0.2, 0.2))
+        sb.tank(0.4, 0.3, cfg.wall_layers)
+        s = SPHSolver(cfg, sb.build())
+        for _ in range(5):
+            s.step()
+        return s
+    small, big = run(), run(auto_threshold=50)
+    assert small._pc_kind == "icc" and big._pc_kind == "hypre"
+    fl = small.kind == 0
+    scale = np.abs(small.p[fl]).max()
+    assert np.abs(small.p[fl] - big.p[fl]).max() < 1e-4 * scale
+    assert big.last_ppe_iterations < small.last_ppe_iterations
+    big._pc_kind = "hypre"                     # hysteresis: stays AMG until 10 % below
+    assert big._pc_for(46) == "hypre" and big._pc_for(44) == "icc"
+    small._pc_kind = "icc"
+    assert small._pc_for(30000) == "icc" and small._pc_for(33001) == "hypre"

@@ -110,6 +110,26 @@ def test_mpi_transport_matches_inprocess(tmp_path):
     assert np.abs(csv(tmp_path / "mpi" / "plate_tip.csv")[1:, 1:]).max() > 0
 
 
+@pytest.mark.mpi
+@pytest.mark.skipif(shutil.which("mpirun") is None, reason="mpirun missing")
+@pytest.mark.parametrize("fault,words", [("exit", "exited"), ("raise", "injected failure")])
+def test_dead_structure_process_stops_the_run_and_keeps_the_outputs(tmp_path, monkeypatch, fault, words):
+    """The Solid process dies (os._exit) or raises at its 4th step: the workflow ends with
+    exit code 1, a summary naming the cause, and the time series up to the failure kept."""
+    import time
+    monkeypatch.setenv("FSI_INJECT_SOLID_FAULT", f"{fault}:4")
+    out = tmp_path / "dead"
+    t0 = time.monotonic()
+    rc = run(out, "--coupling", "explicit", "--max-steps", "30", "--transport", "mpi")
+    wall = time.monotonic() - t0
+    assert rc == 1
+    s = summary(out)
+    assert s["status"] != "completed" and words in s["error"], s["error"]
+    F = csv(out / "force.csv")
+    assert 3 <= F.shape[0] < 31                       # the steps before the failure are kept
+    assert wall < 120.0
+
+
 def _mesh_without_interface(path):
     import gmsh
     gmsh.initialize()

@@ -33,12 +33,22 @@ def _seed_like(n_target, dx=0.01):
     from fluid.config import FluidConfig
     from fluid.geometry import SceneBuilder
     cfg = FluidConfig(dx=dx, dt=1e-3, expected_speed=4.0)
-    # column c x 1.5c in a tank 3c long and 1.5c high: fluid ~ 1.5 c^2/dx^2
-    c = np.sqrt(n_target / 1.75) * dx / np.sqrt(1.5)
-    sb = SceneBuilder(dx)
-    sb.fluid_block((0, 0), (c, 1.5 * c))
-    sb.tank(3 * c, 1.6 * c, cfg.wall_layers)
-    return cfg, sb.build()
+
+    def build(c):  # column c x 1.5c in a tank 3c long and 1.6c high
+        sb = SceneBuilder(dx)
+        sb.fluid_block((0, 0), (c, 1.5 * c))
+        sb.tank(3 * c, 1.6 * c, cfg.wall_layers)
+        return sb.build()
+
+    c = np.sqrt(n_target / 1.5) * dx
+    for _ in range(4):  # the walls add ~O(sqrt n): correct c until the count is within 1 %
+        scene = build(c)
+        n = len(scene["x"])
+        if abs(n - n_target) <= 0.01 * n_target:
+            break
+        fl = int((scene["kind"] == 0).sum())
+        c *= np.sqrt(max(fl + (n_target - n), 1) / fl)
+    return cfg, scene
 
 
 def time_scene(n_target, steps, dx=0.01):

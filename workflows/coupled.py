@@ -37,6 +37,7 @@ import argparse
 import dataclasses
 import json
 import math
+import os
 import sys
 import time
 import traceback
@@ -788,6 +789,12 @@ def _launch(wf: Workflow, sections: dict, out: RunOutput, mesh_file: Path) -> in
         print(f"error: {e}", file=sys.stderr)
         if s.get("status") == "input-error":
             return EXIT_INPUT
+        # the launcher sees which process died first: put its diagnosis into the summary (the
+        # fluid, stopped by mpirun, only knew that it was terminated)
+        s.setdefault("scene", wf.name)
+        s["status"] = s.get("status") if s.get("status") not in (None, "completed") else "peer-failed"
+        s["error"] = f"coupled MPI run failed: {e}" + (f" (fluid side: {s['error']})" if s.get("error") else "")
+        summary_path.write_text(json.dumps(s, indent=2))
         return EXIT_FAILED
     s = json.loads(summary_path.read_text()) if summary_path.exists() else {}
     if s.get("status") == "input-error":
@@ -828,6 +835,11 @@ def _child(wf: Workflow, args) -> int:
             abort_job(link, f"the structure could not be built: {type(e).__name__}: {e}")
         if root:
             link.world.send(("ok", None), dest=link.fluid_root, tag=TAG_READY)
+        fault = os.environ.get("FSI_INJECT_SOLID_FAULT", "")   # test hook: "exit:N", "raise:N"
+        if fault:
+            from coupling.protocol import FaultySolid
+            mode, _, at = fault.partition(":")
+            solid = FaultySolid(solid, int(at or 1), mode)
         try:
             serve_solid(solid, link, timeout=sections["coupling"].peer_timeout_s)
         except BaseException as e:
