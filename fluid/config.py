@@ -15,7 +15,7 @@ class PPEConfig:
     # "auto": ICC below auto_threshold unknowns, hypre BoomerAMG above (measured on the dam
     # break: ICC 24 ms vs AMG 26 ms at 6.9k unknowns; 1.73 s (188 it) vs 0.43 s (9 it) at 123k)
     pc: Literal["auto", "icc", "jacobi", "sor", "hypre", "gamg", "none"] = "auto"
-    auto_threshold: int = 30000
+    auto_threshold: int = 15000
     rtol: float = 1e-7     # 1e-5 (1.5x fewer iterations) let the seed-size column diverge at 0.11 s
     atol: float = 1e-9
     max_it: int = 500

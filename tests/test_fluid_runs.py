@@ -202,4 +202,4 @@ def test_ppe_auto_preconditioner_by_size():
     big._pc_kind = "hypre"                     # hysteresis: stays AMG until 10 % below
     assert big._pc_for(46) == "hypre" and big._pc_for(44) == "icc"
     small._pc_kind = "icc"
-    assert small._pc_for(30000) == "icc" and small._pc_for(33001) == "hypre"
+    assert small._pc_for(15000) == "icc" and small._pc_for(16501) == "hypre"
