@@ -31,6 +31,7 @@ class CouplingConfig:
     window: int = 1                       # fluid steps per coupling window
     subcycle: int = 1                     # structure steps per window
     remap_fraction: float = 0.1           # re-map when the interface moved > this * dx
+    rotate_layers: bool = True            # boundary layers behind the face follow its rotation (2-D)
     transport: Literal["inprocess", "mpi"] = "inprocess"
     solid_ranks: int = 1
     peer_timeout_s: float = 10.0

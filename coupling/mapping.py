@@ -227,6 +227,7 @@ class NearestSurfaceMap:
             todo = todo[dist[todo] > dc[:, -1] - r_max]
             K = min(k, 4 * K)
         self.facet, self.local, self.projected, self.distance = facet, local, proj, dist
+        self.offsets = self.points - proj       # foot -> point, carried rigidly by rotation()
         self.outside = ~inside
         N = shape_functions(self.kind, local)
         npf = self.facets.shape[1]
@@ -263,6 +264,52 @@ class NearestSurfaceMap:
         if v.shape[0] != self.n_nodes:
             raise ValueError(f"consistent: expected {self.n_nodes} nodal rows, got {v.shape[0]}")
         return np.ascontiguousarray(self.weights @ v)
+
+    # -- rotation of the layers behind the surface (2-D) ------------------------------------------
+
+    def _tangents(self, values) -> np.ndarray:
+        """d/dxi of the facet geometry (nodes + values) at each point's foot: (n, 2)."""
+        X = (self.nodes + values)[self.facets[self.facet]]      # (n, npf, 2)
+        x = self.local[:, 0]
+        if self.kind == "seg2":
+            return X[:, 1] - X[:, 0]
+        dN = np.stack([4.0 * x - 3.0, 4.0 * x - 1.0, 4.0 - 8.0 * x], axis=1)
+        return np.einsum("ij,ijk->ik", dN, X)
+
+    def rotation(self, u) -> np.ndarray:
+        """The rotation angle (n,) of the surface at each point's foot when the nodes move by
+        ``u`` (2-D): the angle from the reference tangent to the displaced one."""
+        if self.dim != 2:
+            raise NotImplementedError("rotation of the boundary layers: 2-D only")
+        t0 = self._tangents(np.zeros_like(self.nodes))
+        t1 = self._tangents(np.asarray(u, dtype=np.float64))
+        return np.arctan2(t0[:, 0] * t1[:, 1] - t0[:, 1] * t1[:, 0], np.einsum("ij,ij->i", t0, t1))
+
+    def angular_velocity(self, u, v) -> np.ndarray:
+        """d(rotation)/dt (n,) for nodal displacement ``u`` and velocity ``v`` (2-D)."""
+        t = self._tangents(np.asarray(u, dtype=np.float64))
+        td = self._tangents(np.asarray(v, dtype=np.float64)) - self._tangents(np.zeros_like(self.nodes))
+        return (t[:, 0] * td[:, 1] - t[:, 1] * td[:, 0]) / np.einsum("ij,ij->i", t, t)
+
+    def motion(self, u, v=None):
+        """Displacement (and velocity) of the points as if each were rigidly attached to its
+        foot: u_p = u(foot) + (R(theta) - I) o, v_p = v(foot) + omega x R(theta) o, with o the
+        foot-to-point offset and theta the surface's rotation there. For points on the surface
+        (o = 0) it is ``consistent``; for the boundary-particle layers behind a wetted face it
+        keeps the layers normal to the face when the structure rotates (translating them, as
+        ``consistent`` does, shears them: 30 degrees at the elastic gate's tip). Returns
+        (u_p, v_p or None, theta)."""
+        u = np.asarray(u, dtype=np.float64)
+        th = self.rotation(u)
+        c, s_ = np.cos(th), np.sin(th)
+        o = self.offsets
+        Ro = np.stack([c * o[:, 0] - s_ * o[:, 1], s_ * o[:, 0] + c * o[:, 1]], axis=1)
+        up = self.consistent(u) + Ro - o
+        vp = None
+        if v is not None:
+            w = self.angular_velocity(u, v)
+            vp = self.consistent(v) + w[:, None] * np.stack([-Ro[:, 1], Ro[:, 0]], axis=1)
+        return up, vp, th
 
     def conservative(self, forces) -> np.ndarray:
         """Point forces (n, c) distributed onto the nodes with W^T -> (m, c); sums preserved."""

@@ -40,6 +40,7 @@ class FluidParticipant(_SolverAdapter):
     def __init__(self, solver, boundary: str):
         self.solver, self.boundary = solver, boundary
         self.X0 = np.ascontiguousarray(solver.boundary_positions(boundary), dtype=np.float64).copy()
+        self.N0 = None    # reference normals, read at the first rotated write
         if self.X0.ndim != 2 or self.X0.shape[0] == 0:
             raise CouplingError(f"fluid boundary {boundary!r} has no particles")
 
@@ -58,13 +59,27 @@ class FluidParticipant(_SolverAdapter):
     def interface(self):
         return {"points": self.X0.copy()}
 
-    def write_displacement(self, u, v):
+    accepts_rotation = True
+
+    def write_displacement(self, u, v, rotation=None):
+        """Move the boundary to X0 + u with velocity v; ``rotation`` (n,) turns the particles'
+        normals with the surface (2-D), so the pressure force follows the deformed face."""
         u = np.ascontiguousarray(u, dtype=np.float64)
         v = np.ascontiguousarray(v, dtype=np.float64)
         if u.shape != self.X0.shape or v.shape != self.X0.shape:
             raise CouplingError(f"fluid boundary {self.boundary!r}: displacement {u.shape} / "
                                 f"velocity {v.shape}, expected {self.X0.shape}")
-        self.solver.set_boundary_motion(self.boundary, self.X0 + u, v)
+        normals = None
+        if rotation is not None and hasattr(self.solver, "boundary_normals"):
+            if self.N0 is None:
+                self.N0 = np.ascontiguousarray(self.solver.boundary_normals(self.boundary), dtype=np.float64)
+            c, s = np.cos(rotation), np.sin(rotation)
+            n0 = self.N0
+            normals = np.stack([c * n0[:, 0] - s * n0[:, 1], s * n0[:, 0] + c * n0[:, 1]], axis=1)
+        if normals is None:
+            self.solver.set_boundary_motion(self.boundary, self.X0 + u, v)
+        else:
+            self.solver.set_boundary_motion(self.boundary, self.X0 + u, v, normals=normals)
 
     #: coupling windows the CFL limit must allow a larger step before the step grows one level
     calm_windows = 10

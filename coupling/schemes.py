@@ -107,6 +107,9 @@ class Scheme:
             # incremental mapping after re-maps: u_points = up_ref + W (u - un_ref)
             self._un_ref = np.zeros((m, dim))
             self._up_ref = np.zeros((n, dim))
+            self._th_ref = np.zeros(n)
+            self._rotate = bool(cfg.rotate_layers) and dim == 2
+            self._fluid_rotates = self._rotate and getattr(fluid, "accepts_rotation", False)
             e = self._energies()
             self.solid_energy0 = e[0]
         self.u_points = np.zeros((n, dim))
@@ -115,7 +118,23 @@ class Scheme:
     # -- helpers ------------------------------------------------------------------------------
 
     def _map_u(self, u: np.ndarray) -> np.ndarray:
-        return self._up_ref + self.mapping.consistent(u - self._un_ref)
+        """Point displacements for nodal ``u`` (the layers behind the face rotated with it when
+        ``rotate_layers``: :meth:`NearestSurfaceMap.motion`)."""
+        du = u - self._un_ref
+        if self._rotate:
+            return self._up_ref + self.mapping.motion(du)[0]
+        return self._up_ref + self.mapping.consistent(du)
+
+    def _map_v(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        if self._rotate:
+            return self.mapping.motion(u - self._un_ref, v)[1]
+        return self.mapping.consistent(v)
+
+    def _theta(self, u: np.ndarray):
+        """The surface's rotation at each point (None without rotation)."""
+        if not self._rotate:
+            return None
+        return self._th_ref + self.mapping.rotation(u - self._un_ref)
 
     def _energies(self) -> tuple[float, float]:
         fn = getattr(self.solid, "energies", None)
@@ -127,15 +146,19 @@ class Scheme:
                 + float(e.get("dissipated", 0.0)) - float(e.get("work_gravity", 0.0)))
         return mech, float(e.get("work", math.nan))
 
-    def _fluid_window(self, up_start, up_end, vp) -> np.ndarray:
-        """``window`` fluid steps; the wall moves linearly from up_start to up_end. Returns the
-        window-averaged point forces."""
+    def _fluid_window(self, up_start, up_end, vp, th_start=None, th_end=None) -> np.ndarray:
+        """``window`` fluid steps; the wall moves linearly from up_start to up_end (and turns
+        from th_start to th_end). Returns the window-averaged point forces."""
         k = self.cfg.window
         acc = np.zeros_like(self.force_points)
         for j in range(1, k + 1):
             if up_end is not None:
                 uj = up_end if j == k else up_start + (j / k) * (up_end - up_start)
-                self.fluid.write_displacement(uj, vp)
+                if self._fluid_rotates and th_end is not None:
+                    thj = th_end if j == k else th_start + (j / k) * (th_end - th_start)
+                    self.fluid.write_displacement(uj, vp, rotation=thj)
+                else:
+                    self.fluid.write_displacement(uj, vp)
             self.fluid.advance(self.dt)
             acc += np.asarray(self.fluid.read_force(), dtype=np.float64)
         return acc / k if k > 1 else acc
@@ -161,7 +184,10 @@ class Scheme:
         if moved <= self.cfg.remap_fraction * self.dx:
             return False
         up_now = self._map_u(self.u)      # where the points are with the accepted displacement
+        th_now = self._theta(self.u)
         self.mapping.update(nodes=self.nodes0 + self.u, points=self.points + up_now)
+        if th_now is not None:
+            self._th_ref = th_now
         self._un_ref = self.u.copy()
         self._up_ref = up_now
         self.remaps += 1
@@ -297,8 +323,9 @@ class SerialExplicit(Scheme):
 
     def _iterate(self):
         up = self._map_u(self.u)
-        vp = self.mapping.consistent(self.v)
-        self.force_points = self._fluid_window(up, up, vp)
+        vp = self._map_v(self.u, self.v)
+        th = self._theta(self.u)
+        self.force_points = self._fluid_window(up, up, vp, th, th)
         self.u_points = up
         F = self.mapping.conservative(self.force_points)
         self.u, self.v, work = self._solid_window(F)
@@ -367,6 +394,7 @@ class SerialImplicit(Scheme):
         cp_solid = self.solid.save_state()
         u0, v0, F0_nodes = self.u, self.v, self.force_nodes
         up0 = self._map_u(u0)
+        th0 = self._theta(u0)
         ug, vg = self.u.copy(), self.v.copy()    # guess: the last accepted values
         if cfg.acceleration == "iqn-ils":        # ... moved on at their velocity (consistent
             ug = ug + self.window_dt * vg        # with vg(ug) below: vg = v0 here)
@@ -384,7 +412,7 @@ class SerialImplicit(Scheme):
                 self.u, self.force_nodes = u0, F0_nodes
             # solve, write, advance
             up = self._map_u(ug)
-            Fp = self._fluid_window(up0, up, self.mapping.consistent(vg))
+            Fp = self._fluid_window(up0, up, self._map_v(ug, vg), th0, self._theta(ug))
             F = self.mapping.conservative(Fp)
             u, v, work = self._solid_window(F)
             r = u - ug

@@ -93,7 +93,7 @@ def test_explicit_moves_the_fluid_wall_consistently():
                            np.c_[2e-2 * np.cos(20 * t) * X[:, 1], 0 * X[:, 0]])
     fl = AnalyticFluid(pts, hydro, dt=1e-3)
     so = PrescribedSolid(nodes, facets, motion)
-    s = make_scheme(cfg(scheme="serial-explicit"), fl, so)
+    s = make_scheme(cfg(scheme="serial-explicit", rotate_layers=False), fl, so)
     s.run(windows=5)
     M = NearestSurfaceMap(nodes, facets, pts)
     u4, v4 = motion(4e-3, nodes)                       # the fluid's 5th step saw the 4th state
@@ -101,6 +101,41 @@ def test_explicit_moves_the_fluid_wall_consistently():
     assert np.array_equal(fl._v, M.consistent(v4))
     # consistent mapping of the linear-in-y field is exact on the wall
     assert np.abs(fl._u[:, 0] - 1e-3 * np.sin(20 * 4e-3) * pts[:, 1]).max() < 1e-18
+    # with the layers rotating with the face (the default) the offset particles turn too
+    fl2 = AnalyticFluid(pts, hydro, dt=1e-3)
+    s2 = make_scheme(cfg(scheme="serial-explicit"), fl2, PrescribedSolid(nodes, facets, motion))
+    s2.run(windows=5)
+    up, vp, th = M.motion(u4, v4)
+    np.testing.assert_allclose(fl2._u, up, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(fl2._v, vp, rtol=0, atol=1e-15)
+    assert np.all(th < 0) and np.abs(fl2._u - fl._u).max() > 0  # u_x growing with y: clockwise
+
+
+def test_motion_reproduces_a_rigid_rotation_of_the_boundary_layers():
+    """Nodes of a P2 wall rotated rigidly by 0.3 rad: the points of three layers behind it
+    (offsets up to 2.5 dx) move exactly as if glued to it; ``consistent`` alone, which only
+    translates them, is off by millimetres."""
+    m = 5
+    y = np.linspace(0.0, 0.1, 2 * m - 1)
+    nodes = np.c_[np.full(y.size, 0.3), y]
+    facets = np.array([[2 * i, 2 * i + 2, 2 * i + 1] for i in range(m - 1)])
+    dx = 0.01
+    pts = np.concatenate([np.c_[np.full(10, 0.3 + (j + 0.5) * dx), np.arange(10) * dx + 0.005]
+                          for j in range(3)])
+    M = NearestSurfaceMap(nodes, facets, pts)
+    a, c0 = 0.3, np.array([0.3, 0.1])
+    R = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    u = (nodes - c0) @ R.T + c0 - nodes
+    w = 2.0
+    xn = nodes + u                                    # the rotation rate at the rotated state
+    v = w * np.c_[-(xn[:, 1] - c0[1]), xn[:, 0] - c0[0]]
+    up, vp, th = M.motion(u, v)
+    np.testing.assert_allclose(th, a, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(up, (pts - c0) @ R.T + c0 - pts, rtol=0, atol=1e-14)
+    assert np.abs(M.consistent(u) - ((pts - c0) @ R.T + c0 - pts)).max() > 5e-3
+    # velocity: the rigid rotation's at the rotated points
+    xr = (pts - c0) @ R.T + c0
+    np.testing.assert_allclose(vp, w * np.c_[-(xr[:, 1] - c0[1]), xr[:, 0] - c0[0]], rtol=0, atol=1e-13)
 
 
 @pytest.mark.parametrize("scheme,window,subcycle", [("serial-explicit", 1, 1), ("serial-explicit", 2, 3),
