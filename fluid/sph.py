@@ -161,6 +161,22 @@ def classify(kind, divr, threshold_divr, wet, row_of):
 
 
 @njit
+def _flood(head, tail, queue, start, nbr, row_of, reached):
+    """Breadth first from queue[head:tail]: reach every PPE unknown connected to it (appended
+    to the queue); returns the new tail."""
+    while head < tail:
+        i = queue[head]
+        head += 1
+        for k in range(start[i], start[i + 1]):
+            j = nbr[k]
+            if row_of[j] >= 0 and not reached[j]:
+                reached[j] = True
+                queue[tail] = j
+                tail += 1
+    return tail
+
+
+@njit
 def anchor_clusters(x, kind, g, start, nbr, surface, row_of):
     """Give every cluster of PPE unknowns a Dirichlet anchor; returns the new row count.
 
@@ -173,7 +189,6 @@ def anchor_clusters(x, kind, g, start, nbr, surface, row_of):
     n, dim = x.shape
     reached = np.zeros(n, np.bool_)
     queue = np.empty(n, np.int64)
-    head = 0
     tail = 0
     for i in range(n):
         if row_of[i] < 0:
@@ -185,18 +200,10 @@ def anchor_clusters(x, kind, g, start, nbr, surface, row_of):
                 queue[tail] = i
                 tail += 1
                 break
+    tail = _flood(0, tail, queue, start, nbr, row_of, reached)
     scan = 0
     while True:
-        while head < tail:
-            i = queue[head]
-            head += 1
-            for k in range(start[i], start[i + 1]):
-                j = nbr[k]
-                if row_of[j] >= 0 and not reached[j]:
-                    reached[j] = True
-                    queue[tail] = j
-                    tail += 1
-        # an unreached unknown: flood its cluster, pin its highest fluid particle, reach it
+        # an unreached unknown: flood its cluster, pin its highest fluid particle
         seed = -1
         while scan < n:
             if row_of[scan] >= 0 and not reached[scan]:
@@ -205,15 +212,14 @@ def anchor_clusters(x, kind, g, start, nbr, surface, row_of):
             scan += 1
         if seed < 0:
             break
-        best = -1
-        best_h = -np.inf
         c0 = tail
         reached[seed] = True
         queue[tail] = seed
-        tail += 1
-        while head < tail:
-            i = queue[head]
-            head += 1
+        tail = _flood(c0, tail + 1, queue, start, nbr, row_of, reached)
+        best = -1
+        best_h = -np.inf
+        for q in range(c0, tail):
+            i = queue[q]
             if kind[i] == 0:
                 hgt = 0.0
                 for d in range(dim):
@@ -221,12 +227,6 @@ def anchor_clusters(x, kind, g, start, nbr, surface, row_of):
                 if hgt > best_h:
                     best_h = hgt
                     best = i
-            for k in range(start[i], start[i + 1]):
-                j = nbr[k]
-                if row_of[j] >= 0 and not reached[j]:
-                    reached[j] = True
-                    queue[tail] = j
-                    tail += 1
         if best >= 0:
             surface[best] = True
             row_of[best] = -1
