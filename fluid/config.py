@@ -38,10 +38,15 @@ class FluidConfig:
     """SMAC-SPH: predictor (3), PPE (6)-(8), corrector (4), pressure update (5).
 
     ``divergence`` selects the right side of the PPE: ``"printed"`` is the seed's eq. (8),
-    ``rho_i sum_j m_j (u_i/rho_i^2 + u_j/rho_j^2) . grad W``; ``"difference"`` is the consistent
-    form ``sum_j V_j (u_j - u_i) . grad W``; ``"corrected"`` (default) is the difference form with
-    the kernel-gradient correction matrix L_i, exact for linear fields also where the support is
-    cut by a free surface or a wall (tests/test_fluid_operators.py). ``laplacian``: ``"seed"`` is
+    ``rho_i sum_j m_j (u_i/rho_i^2 + u_j/rho_j^2) . grad W`` (not zero for a uniform field where
+    the support is cut); ``"difference"`` (default) is the consistent form
+    ``sum_j V_j (u_j - u_i) . grad W``, minus the discrete adjoint of the corrector's symmetric
+    gradient; ``"corrected"`` adds the kernel-gradient correction L_i, exact for linear fields
+    also at a free surface or wall (tests/test_fluid_operators.py), but it no longer matches
+    the corrector's gradient: in the sabo scene at t = 3.0 s that mismatch made a period-2
+    pressure oscillation at the plate grow to 45 kN/m (from 550) in 10 steps, where the
+    difference form stays bounded (tests/test_fluid_robustness.py); the difference form also
+    gave the better Martin & Moyce fronts (a/40: 13.5 % against 16.0 %). ``laplacian``: ``"seed"`` is
     eq. (7); ``"normalised"`` (default) divides (7) by its own lattice sum so that it is exact for
     quadratic fields in the interior; the matrix stays symmetric (the scaling moves to the right
     side), so CG applies to both.
@@ -57,7 +62,7 @@ class FluidConfig:
     dt_mode: Literal["fixed", "adaptive"] = "fixed"
     cfl: float = 0.2
     dt_max: float = 2.0e-3
-    divergence: Literal["corrected", "difference", "printed"] = "corrected"
+    divergence: Literal["corrected", "difference", "printed"] = "difference"
     laplacian: Literal["normalised", "seed"] = "normalised"
     gradient: Literal["symmetric", "corrected"] = "symmetric"
     surface_pressure: Literal["half-spacing", "zero"] = "half-spacing"

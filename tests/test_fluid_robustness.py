@@ -215,3 +215,40 @@ def test_seed_size_column_holds_with_the_default_ppe_tolerance(tmp_path):
                          str(tmp_path), "--no-progress", "--set", "output.snapshots=false",
                          "--set", "output.png=false"])
     assert rc == 0
+
+
+REF_T3 = __import__("pathlib").Path(__file__).parent / "reference" / "sabo_t3" / "state.npz"
+
+
+def _sabo_from_fixture(divergence):
+    from fluid.solver import FluidState
+    from workflows import coupled, sabo_dam
+    wf = sabo_dam.WORKFLOW
+    sec = coupled.resolve(wf, coupled.build_parser(wf).parse_args(["--coupling", "none"]))
+    st = sabo_dam.setup(sec)
+    s = SPHSolver(dataclasses.replace(sec["fluid"], divergence=divergence), st.particles)
+    z = np.load(REF_T3)
+    arrays = {k: z[k] for k in SPHSolver.PER_PARTICLE}
+    s.load_state(FluidState(arrays, float(z["t"]), int(z["step"]), float(z["dt"]), int(z["removed"])))
+    fp = FluidParticipant(s, "plate")
+    fp._m, fp._calm = int(z["level_m"]), int(z["level_calm"])
+    return s, fp
+
+
+@pytest.mark.parametrize("divergence", ["difference", "corrected"])
+def test_plate_pressure_oscillation_stays_bounded(divergence):
+    """The sabo fluid at t = 2.995 s (tests/reference/sabo_t3): over the next 20 steps the
+    plate's force stays near its hydrostatic-like 400-700 N/m with the default divergence;
+    the kernel-corrected divergence, which does not match the corrector's symmetric gradient,
+    lets a period-2 oscillation grow past 10 kN/m (measured 45 kN/m): why it is not the
+    default."""
+    s, fp = _sabo_from_fixture(divergence)
+    F = []
+    for _ in range(20):
+        fp.advance(fp.next_dt())
+        F.append(-s.boundary_force("plate")[0])
+    F = np.array(F)
+    if divergence == "difference":
+        assert 300.0 < F.min() and F.max() < 800.0, F
+    else:
+        assert F.max() > 1e4, F
