@@ -25,7 +25,8 @@ Scene (``[scene]``, metres; x along the tank, y up; the bed is y = 0):
   than the wall layers (3 dx = 7.5 mm at dx = 2.5 mm) the particle body extends on into the dry
   side downstream of the gate; only the outer column on the wetted face carries area and normal
   (-x); its rows span the gate's length exactly (round(length/dx) rows, spacing length/rows).
-  All its particles follow the displacement of the wetted face at their projection on it.
+  All its particles follow the wetted face at their projection on it, rotation included
+  (``coupling.rotate_layers``).
 * above the clamp a fixed wall ``gate_wall`` of the same width, from the gate's top up to the
   tank height, so the water cannot pass over the gate.
 
@@ -34,6 +35,11 @@ Outputs (``--output-dir``, default ``results/elastic_gate``): ``config.toml``, `
 wetted face), ``probes.csv`` (gauges on the wetted face: ``scene.gauge_heights``), ``force.csv``
 (meter ``gate``: total pressure force, N/m), ``coupling.csv``, ``structure.xdmf``
 (displacement, von Mises stress), ``particles.h5/.xdmf``, ``snap_*.png`` and plots.
+
+Status (measured, see README): the run stops at t = 0.071 s (0.099 s with a 5 mm gap) when
+the fluid diverges in the wedge under the gate's tip, after the tip has moved 41 mm (52 % of the
+gate's length). Linear elasticity moves the gate's upstream corner down into the gap where a
+real gate's tip rises: this scene most likely needs a geometrically nonlinear structure model.
 
 Reference: Antoci C., Gallati M., Sibilla S. (2007), Numerical simulation of fluid-structure
 interaction by SPH, Computers & Structures 85, 879-890 (experiment and figure of the gate's
