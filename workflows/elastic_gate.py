@@ -36,10 +36,10 @@ wetted face), ``probes.csv`` (gauges on the wetted face: ``scene.gauge_heights``
 (meter ``gate``: total pressure force, N/m), ``coupling.csv``, ``structure.xdmf``
 (displacement, von Mises stress), ``particles.h5/.xdmf``, ``snap_*.png`` and plots.
 
-Status (measured, see README): the run stops at t = 0.071 s (0.099 s with a 5 mm gap) when
-the fluid diverges in the wedge under the gate's tip, after the tip has moved 41 mm (52 % of the
-gate's length). Linear elasticity moves the gate's upstream corner down into the gap where a
-real gate's tip rises: this scene most likely needs a geometrically nonlinear structure model.
+Status (measured, see README): the run stops at t = 0.233 s when the fluid diverges beside
+the gate as it swings back, after the tip has reached 60 mm (76 % of the gate's length) at
+0.12 s. Linear elasticity moves the gate's upstream corner down where a real gate's tip rises:
+this scene most likely needs a geometrically nonlinear structure model.
 
 Reference: Antoci C., Gallati M., Sibilla S. (2007), Numerical simulation of fluid-structure
 interaction by SPH, Computers & Structures 85, 879-890 (experiment and figure of the gate's
