@@ -16,7 +16,8 @@ class PPEConfig:
     # break: ICC 24 ms vs AMG 26 ms at 6.9k unknowns; 1.73 s (188 it) vs 0.43 s (9 it) at 123k)
     pc: Literal["auto", "icc", "jacobi", "sor", "hypre", "gamg", "none"] = "auto"
     auto_threshold: int = 15000
-    rtol: float = 1e-7     # 1e-5 (1.5x fewer iterations) let the seed-size column diverge at 0.11 s
+    rtol: float = 1e-7     # 1e-5: 1.3-1.5x fewer iterations; with the corrected divergence it let
+    #                        the seed-size column diverge at 0.11 s (held with "difference")
     atol: float = 1e-9
     max_it: int = 500
     warm_start: bool = True
