@@ -228,6 +228,7 @@ class NearestSurfaceMap:
             K = min(k, 4 * K)
         self.facet, self.local, self.projected, self.distance = facet, local, proj, dist
         self.offsets = self.points - proj       # foot -> point, carried rigidly by rotation()
+        self._t_ref = self._tangent(self.nodes) if self.dim == 2 else None
         self.outside = ~inside
         N = shape_functions(self.kind, local)
         npf = self.facets.shape[1]
@@ -267,12 +268,13 @@ class NearestSurfaceMap:
 
     # -- rotation of the layers behind the surface (2-D) ------------------------------------------
 
-    def _tangents(self, values) -> np.ndarray:
-        """d/dxi of the facet geometry (nodes + values) at each point's foot: (n, 2)."""
-        X = (self.nodes + values)[self.facets[self.facet]]      # (n, npf, 2)
-        x = self.local[:, 0]
+    def _tangent(self, values) -> np.ndarray:
+        """d/dxi of the nodal field ``values`` at each point's foot (n, 2): linear in values;
+        of the nodes, the surface's tangent."""
+        X = np.asarray(values, dtype=np.float64)[self.facets[self.facet]]   # (n, npf, 2)
         if self.kind == "seg2":
             return X[:, 1] - X[:, 0]
+        x = self.local[:, 0]
         dN = np.stack([4.0 * x - 3.0, 4.0 * x - 1.0, 4.0 - 8.0 * x], axis=1)
         return np.einsum("ij,ijk->ik", dN, X)
 
@@ -281,14 +283,14 @@ class NearestSurfaceMap:
         ``u`` (2-D): the angle from the reference tangent to the displaced one."""
         if self.dim != 2:
             raise NotImplementedError("rotation of the boundary layers: 2-D only")
-        t0 = self._tangents(np.zeros_like(self.nodes))
-        t1 = self._tangents(np.asarray(u, dtype=np.float64))
+        t0 = self._t_ref
+        t1 = t0 + self._tangent(u)
         return np.arctan2(t0[:, 0] * t1[:, 1] - t0[:, 1] * t1[:, 0], np.einsum("ij,ij->i", t0, t1))
 
     def angular_velocity(self, u, v) -> np.ndarray:
         """d(rotation)/dt (n,) for nodal displacement ``u`` and velocity ``v`` (2-D)."""
-        t = self._tangents(np.asarray(u, dtype=np.float64))
-        td = self._tangents(np.asarray(v, dtype=np.float64)) - self._tangents(np.zeros_like(self.nodes))
+        t = self._t_ref + self._tangent(u)
+        td = self._tangent(v)
         return (t[:, 0] * td[:, 1] - t[:, 1] * td[:, 0]) / np.einsum("ij,ij->i", t, t)
 
     def motion(self, u, v=None):

@@ -52,8 +52,7 @@ class FluidParticipant(_SolverAdapter):
     t = property(lambda self: self.solver.t)
     dt = property(lambda self: self.solver.dt)
     dx = property(lambda self: self.solver.dx)
-    _adaptive = property(lambda self: getattr(getattr(self.solver, "cfg", None), "dt_mode",
-                                              "fixed") == "adaptive")
+    _adaptive = property(lambda self: self.solver.cfg.dt_mode == "adaptive")
     dim = property(lambda self: self.solver.dim)
 
     def interface(self):
@@ -70,16 +69,13 @@ class FluidParticipant(_SolverAdapter):
             raise CouplingError(f"fluid boundary {self.boundary!r}: displacement {u.shape} / "
                                 f"velocity {v.shape}, expected {self.X0.shape}")
         normals = None
-        if rotation is not None and hasattr(self.solver, "boundary_normals"):
+        if rotation is not None:
             if self.N0 is None:
                 self.N0 = np.ascontiguousarray(self.solver.boundary_normals(self.boundary), dtype=np.float64)
             c, s = np.cos(rotation), np.sin(rotation)
             n0 = self.N0
             normals = np.stack([c * n0[:, 0] - s * n0[:, 1], s * n0[:, 0] + c * n0[:, 1]], axis=1)
-        if normals is None:
-            self.solver.set_boundary_motion(self.boundary, self.X0 + u, v)
-        else:
-            self.solver.set_boundary_motion(self.boundary, self.X0 + u, v, normals=normals)
+        self.solver.set_boundary_motion(self.boundary, self.X0 + u, v, normals=normals)
 
     #: coupling windows the CFL limit must allow a larger step before the step grows one level
     calm_windows = 10

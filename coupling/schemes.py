@@ -117,24 +117,16 @@ class Scheme:
 
     # -- helpers ------------------------------------------------------------------------------
 
-    def _map_u(self, u: np.ndarray) -> np.ndarray:
-        """Point displacements for nodal ``u`` (the layers behind the face rotated with it when
-        ``rotate_layers``: :meth:`NearestSurfaceMap.motion`)."""
+    def _wall(self, u: np.ndarray, v: np.ndarray | None = None):
+        """Point displacement, velocity (when ``v`` is given) and rotation (None without
+        ``rotate_layers``) for nodal ``u``, ``v``: the layers behind the face move with it
+        (:meth:`NearestSurfaceMap.motion`), relative to the mapping's reference state."""
         du = u - self._un_ref
         if self._rotate:
-            return self._up_ref + self.mapping.motion(du)[0]
-        return self._up_ref + self.mapping.consistent(du)
-
-    def _map_v(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
-        if self._rotate:
-            return self.mapping.motion(u - self._un_ref, v)[1]
-        return self.mapping.consistent(v)
-
-    def _theta(self, u: np.ndarray):
-        """The surface's rotation at each point (None without rotation)."""
-        if not self._rotate:
-            return None
-        return self._th_ref + self.mapping.rotation(u - self._un_ref)
+            up, vp, th = self.mapping.motion(du, v)
+            return self._up_ref + up, vp, self._th_ref + th
+        vp = None if v is None else self.mapping.consistent(v)
+        return self._up_ref + self.mapping.consistent(du), vp, None
 
     def _energies(self) -> tuple[float, float]:
         fn = getattr(self.solid, "energies", None)
@@ -183,8 +175,7 @@ class Scheme:
         moved = float(np.max(np.abs(self.u - self._un_ref))) if self.u.size else 0.0
         if moved <= self.cfg.remap_fraction * self.dx:
             return False
-        up_now = self._map_u(self.u)      # where the points are with the accepted displacement
-        th_now = self._theta(self.u)
+        up_now, _, th_now = self._wall(self.u)   # where the points are with the accepted u
         self.mapping.update(nodes=self.nodes0 + self.u, points=self.points + up_now)
         if th_now is not None:
             self._th_ref = th_now
@@ -322,9 +313,7 @@ class SerialExplicit(Scheme):
     two_way = True
 
     def _iterate(self):
-        up = self._map_u(self.u)
-        vp = self._map_v(self.u, self.v)
-        th = self._theta(self.u)
+        up, vp, th = self._wall(self.u, self.v)
         self.force_points = self._fluid_window(up, up, vp, th, th)
         self.u_points = up
         F = self.mapping.conservative(self.force_points)
@@ -393,8 +382,7 @@ class SerialImplicit(Scheme):
         cp_fluid = self.fluid.save_state()
         cp_solid = self.solid.save_state()
         u0, v0, F0_nodes = self.u, self.v, self.force_nodes
-        up0 = self._map_u(u0)
-        th0 = self._theta(u0)
+        up0, _, th0 = self._wall(u0)
         ug, vg = self.u.copy(), self.v.copy()    # guess: the last accepted values
         if cfg.acceleration == "iqn-ils":        # ... moved on at their velocity (consistent
             ug = ug + self.window_dt * vg        # with vg(ug) below: vg = v0 here)
@@ -411,8 +399,8 @@ class SerialImplicit(Scheme):
                 self.solid.load_state(cp_solid)
                 self.u, self.force_nodes = u0, F0_nodes
             # solve, write, advance
-            up = self._map_u(ug)
-            Fp = self._fluid_window(up0, up, self._map_v(ug, vg), th0, self._theta(ug))
+            up, vp, th = self._wall(ug, vg)
+            Fp = self._fluid_window(up0, up, vp, th0, th)
             F = self.mapping.conservative(Fp)
             u, v, work = self._solid_window(F)
             r = u - ug

@@ -268,17 +268,27 @@ def test_check_interface_good_gap_and_overlap():
 
 
 class _FakeSPH:
+    """The part of SPHSolver's interface the fluid adapter uses."""
+
     def __init__(self, pts):
+        from types import SimpleNamespace
         self.t, self.dt, self.dx, self.dim = 0.0, 1e-3, 0.005, 2
+        self.cfg = SimpleNamespace(dt_mode="fixed")
         self.x0 = pts.copy()
         self.x, self.v = pts.copy(), np.zeros_like(pts)
+        self.normal = np.zeros_like(pts)
 
     def boundary_positions(self, name):
         assert name == "gate"
         return self.x.copy()
 
-    def set_boundary_motion(self, name, x, v):
+    def boundary_normals(self, name):
+        return self.normal.copy()
+
+    def set_boundary_motion(self, name, x, v, normals=None):
         self.x, self.v = x.copy(), v.copy()
+        if normals is not None:
+            self.normal = normals.copy()
 
     def boundary_forces(self, name):
         return np.c_[1e3 * (self.x[:, 0] - self.x0[:, 0] + 1e-3), 0 * self.x[:, 0]]
