@@ -51,6 +51,12 @@ class FluidConfig:
     eq. (7); ``"normalised"`` (default) divides (7) by its own lattice sum so that it is exact for
     quadratic fields in the interior; the matrix stays symmetric (the scaling moves to the right
     side), so CG applies to both.
+
+    ``turbulence = "sps"`` adds Smagorinsky's sub-particle-scale eddy viscosity
+    nu_t = (smagorinsky dx)^2 |S| to nu in the viscous term (``fluid.sph.eddy_viscosity``; C_s = 0.12
+    as in Gotoh et al. 2004 and Dalrymple & Rogers 2006, not tuned). Measured on Martin & Moyce:
+    front RMS 11.3 -> 10.7 % at a/20, 13.5 -> 13.2 % at a/40; off by default (still water and the
+    coupled scenes were validated without it).
     """
     dim: int = 2
     dx: float = 0.01
@@ -58,6 +64,8 @@ class FluidConfig:
     kernel: Literal["wendland", "cubic"] = "wendland"
     rho0: float = 1000.0
     nu: float = 1.0e-6
+    turbulence: Literal["none", "sps"] = "none"
+    smagorinsky: float = 0.12
     gravity: tuple[float, ...] = (0.0, -9.81)
     dt: float = 1.0e-3
     dt_mode: Literal["fixed", "adaptive"] = "fixed"
@@ -90,6 +98,10 @@ class FluidConfig:
             raise ConfigError(f"fluid.rho0 = {self.rho0}: must be > 0")
         if self.nu < 0:
             raise ConfigError(f"fluid.nu = {self.nu}: must be >= 0")
+        if self.turbulence not in ("none", "sps"):
+            raise ConfigError(f"fluid.turbulence = {self.turbulence!r}: allowed values: 'none', 'sps'")
+        if not (0 <= self.smagorinsky <= 1):
+            raise ConfigError(f"fluid.smagorinsky = {self.smagorinsky}: must be in [0, 1]")
         if len(self.gravity) != self.dim:
             raise ConfigError(f"fluid.gravity has {len(self.gravity)} components; fluid.dim = {self.dim}")
         if not self.dt > 0:

@@ -342,8 +342,15 @@ class SPHSolver:
         incremental = cfg.pressure_scheme == "incremental"
         if not incremental:
             self.p[:] = 0.0  # projection: the PPE solves for the whole p_{n+1}
+        nu_t = self._work("nu_t", (n,))
+        if cfg.turbulence == "sps":
+            sph.eddy_viscosity(self.x, self.v, self.kind, self.start, self.nbr, self.F, self.V,
+                               (cfg.smagorinsky * self.dx) ** 2, nu_t)
+        else:
+            nu_t.fill(0.0)
+        self.nu_t = nu_t
         sph.predictor(self.x, self.v, self.p, self.kind, self.start, self.nbr, self.W, self.F,
-                      self.V, cfg.rho0, cfg.nu, eta2, self.g, dt, self.w_dx, self.W0,
+                      self.V, cfg.rho0, cfg.nu, nu_t, eta2, self.g, dt, self.w_dx, self.W0,
                       cfg.gradient == "corrected", self.gscale, vstar, divr, L, rho, gradC)
         t2 = time.perf_counter()
         tm["predictor"] += t2 - t1

@@ -13,7 +13,8 @@ grad_i W_ij = F_ij x_ij with F = (dW/dr)/r <= 0 (``fluid.kernels``). Kinds: 0 fl
 ``predictor``  eq. (3), u* = u + dt ( -grad p_n / rho + nu lap u + g ), with the symmetric
     (momentum-conserving) gradient  grad p_i / rho = sum_j V_j (p_i + p_j)/rho0 F_ij x_ij
     and Morris' viscous term  nu lap u_i = sum_j V_j 2 nu F_ij r^2/(r^2 + eta^2) (u_i - u_j)
-    (walls take part with their own velocity: no slip). It also returns per particle
+    (walls take part with their own velocity: no slip); with ``turbulence = "sps"`` the pair's
+    2 nu becomes 2 nu + nu_t,i + nu_t,j (``eddy_viscosity``; a wall takes nu_t,i). It also returns per particle
     the position divergence div r_i = -sum_j V_j F_ij r^2 (= d for a full support; below
     ``threshold * d`` a particle is a free-surface particle), the kernel-gradient correction
     L_i = M_i^{-1}, M_i = -sum_j V_j F_ij x_ij (x) x_ij (exact gradients of linear fields),
@@ -68,7 +69,48 @@ def wall_pressure(x, p, kind, acc_w, start, nbr, W, g, rho0, out_p, out_wet):
 
 
 @pjit
-def predictor(x, v, p, kind, start, nbr, W, F, V, rho0, nu, eta2, g, dt, w_dx, W0, correct, gscale,
+def eddy_viscosity(x, v, kind, start, nbr, F, V, cs_dx2, out):
+    """Smagorinsky's sub-particle-scale eddy viscosity (Gotoh, Shao & Memita 2004; Dalrymple
+    & Rogers 2006) at each fluid particle::
+
+        nu_t,i = (C_s dx)^2 |S_i|,   |S| = sqrt(2 S:S),   S = (grad u + grad u^T) / 2,
+        grad u_i = [sum_j V_j (u_j - u_i) (x) grad_i W_ij] L_i,   L_i = M_i^{-1}
+
+    (the gradient corrected to be exact for linear fields, walls taking part with their own
+    velocity, so the no-slip bed shears the layer above it). 0 at wall particles."""
+    n, dim = x.shape
+    for i in prange(n):
+        out[i] = 0.0
+        if kind[i] != 0:
+            continue
+        G = np.zeros((dim, dim))
+        M = np.zeros((dim, dim))
+        for k in range(start[i], start[i + 1]):
+            j = nbr[k]
+            f = F[k]
+            xij = np.empty(dim)
+            for d in range(dim):
+                xij[d] = x[i, d] - x[j, d]
+            for d in range(dim):
+                dv = V * (v[j, d] - v[i, d]) * f
+                for e in range(dim):
+                    G[d, e] += dv * xij[e]
+                    M[d, e] -= V * f * xij[d] * xij[e]
+        det = np.linalg.det(M)
+        if abs(det) > (0.05 if dim == 2 else 0.01):
+            A = G @ np.linalg.inv(M)
+        else:
+            A = G
+        s2 = 0.0
+        for d in range(dim):
+            for e in range(dim):
+                sde = 0.5 * (A[d, e] + A[e, d])
+                s2 += sde * sde
+        out[i] = cs_dx2 * math.sqrt(2.0 * s2)
+
+
+@pjit
+def predictor(x, v, p, kind, start, nbr, W, F, V, rho0, nu, nu_t, eta2, g, dt, w_dx, W0, correct, gscale,
               vstar, divr, L, rho, gradC):
     """Eq. (3) and the per-particle geometry (see module docstring)."""
     n, dim = x.shape
@@ -92,7 +134,9 @@ def predictor(x, v, p, kind, start, nbr, W, F, V, rho0, nu, eta2, g, dt, w_dx, W
                 xij[d] = x[i, d] - x[j, d]
                 r2 += xij[d] * xij[d]
             pp = V * (p[i] + p[j]) / rho0 * f
-            visc = V * 2.0 * nu * f * r2 / (r2 + eta2)
+            # (nu_i + nu_j) with nu = nu0 + nu_t; a wall takes the fluid particle's nu_t
+            nut = nu_t[i] + (nu_t[j] if kind[j] == 0 else nu_t[i])
+            visc = V * (2.0 * nu + nut) * f * r2 / (r2 + eta2)
             t = W[k] / w_dx
             t2 = t * t
             shift = V * f * (1.0 + 0.2 * t2 * t2)

@@ -15,6 +15,9 @@ In a scene TOML file this is the ``[structure]`` table::
     gravity = [0.0, 0.0]   # body force per unit mass [m/s^2], 2 or 3 components
     solver = "auto"     # "direct" (MUMPS LU) | "cg-amg" (CG + GAMG) | "auto": direct in 2-D, cg-amg in 3-D
     petsc_prefix = "structure_"
+    kinematics = "linear"  # "linear" (small strain) | "nonlinear" (St Venant-Kirchhoff, total Lagrangian)
+    newton_rtol = 1.0e-8   # nonlinear: Newton stops at |R| <= newton_rtol |R_0| (or a tiny increment)
+    newton_max_it = 20     # nonlinear: Newton iterations per step before giving up (RuntimeError)
 
 Read it with ``workflows.config.from_dict(StructureConfig, table, "structure")``.
 """
@@ -42,12 +45,15 @@ class StructureConfig:
     gravity: tuple[float, ...] = (0.0, 0.0)
     solver: Literal["auto", "direct", "cg-amg"] = "auto"
     petsc_prefix: str = "structure_"
+    kinematics: Literal["linear", "nonlinear"] = "linear"
+    newton_rtol: float = 1.0e-8
+    newton_max_it: int = 20
 
     def __post_init__(self):
         def bad(key, why):
             raise ConfigError(f"structure.{key} = {getattr(self, key)!r}: {why}")
 
-        for key in ("E", "nu", "rho", "rho_inf", "rayleigh_alpha", "rayleigh_beta"):
+        for key in ("E", "nu", "rho", "rho_inf", "rayleigh_alpha", "rayleigh_beta", "newton_rtol"):
             v = getattr(self, key)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 bad(key, "expected a finite number")
@@ -77,6 +83,13 @@ class StructureConfig:
             bad("solver", "allowed values: 'auto', 'direct', 'cg-amg'")
         if not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*_", self.petsc_prefix):
             bad("petsc_prefix", "a PETSc options prefix: letters, digits, '_', ending in '_'")
+        if self.kinematics not in ("linear", "nonlinear"):
+            bad("kinematics", "allowed values: 'linear', 'nonlinear'")
+        if not 0.0 < self.newton_rtol < 1.0:
+            bad("newton_rtol", "the relative Newton tolerance must satisfy 0 < newton_rtol < 1")
+        if isinstance(self.newton_max_it, bool) or not isinstance(self.newton_max_it, int) \
+                or self.newton_max_it < 1:
+            bad("newton_max_it", "expected an integer >= 1")
 
     # -- derived quantities -------------------------------------------------------------------
     def lame(self, plane: str) -> tuple[float, float]:

@@ -42,6 +42,31 @@ the next step (t_{n+1}); the loads of the previous step are kept for F_{n+1-alph
 Energy. kinetic = 1/2 v.M v, strain = 1/2 u.K u; the work of the interface loads is summed as
 W += 1/2 (F_n + F_{n+1}).(u_{n+1} - u_n), for which Newmark's average acceleration conserves
 kinetic + strain - W exactly (no damping); "total" = kinetic + strain + dissipated - work.
+
+Geometrically nonlinear option (``kinematics = "nonlinear"``): St Venant-Kirchhoff, total
+Lagrangian (every integral on the reference configuration X),
+
+    F = I + grad u,   E = (F^T F - I)/2,   S = 2 mu E + lambda tr(E) I,   P = F S,
+    f_int(u) = (P(u), grad w),   K_T(u) = d f_int/du (ufl.derivative),   psi = mu E:E + lambda/2 tr(E)^2,
+
+with the Lame constants of the linear case: plane strain as they are; plane stress with
+lambda* (the plane-stress hypothesis S_zz = 0 gives E_zz = -lambda*/(2 mu) tr E and exactly
+this in-plane S; the hypothesis itself is the approximation, as in the linear case, valid while
+1 + 2 E_zz > 0). The step balance is the same as above with K u replaced by f_int(u),
+
+    R(u_{n+1}) = M a_{n+1-alpha_m} + C v_{n+1-alpha_f} + f_int(u_{n+1-alpha_f}) - F_{n+1-alpha_f} - f_g = 0,
+
+a, v from the same Newmark updates, so R(u) = D u + f_int((1-alpha_f) u + alpha_f u_n) - b with
+D = (1-alpha_m) c0 M + (1-alpha_f) g0 C and b made of u_n, v_n, a_n and the loads. Rayleigh
+damping stays C = alpha_R M + beta_R K, K the small-strain stiffness. Newton on R: Jacobian
+J = D + (1-alpha_f) K_T(u_{n+1-alpha_f}), assembled and factorised at every iteration (same KSP
+kind as A), started from the predictor u_n + dt v_n + dt^2/2 a_n (i.e. a_{n+1} = a_n), stopped
+at |R| <= newton_rtol |R_0| or |du| <= 1e-10 |u|; newton_max_it iterations without that raise a
+RuntimeError. The forms of f_int, K_T and psi are built once, on a Function holding the iterate.
+Loads: nodal forces (``write_force``) enter R as they are (the fluid computes them on the
+current surface); a traction (``set_traction``) is a dead load per unit reference area.
+Statics: f_int(u) = F + f_g by Newton with J = K_T from u = 0 (load steps on request, halved on
+failure). Energy: strain = (psi, 1); the rest is counted as in the linear case.
 """
 from __future__ import annotations
 
@@ -117,6 +142,7 @@ class ElasticSolver:
             """Hooke's law: sigma = 2 mu epsilon + lambda tr(epsilon) I."""
             return 2.0 * mu * epsilon(u) + lmbda * ufl.tr(epsilon(u)) * ufl.Identity(self.gdim)
         self.sigma = sigma
+        self.nonlinear = cfg.kinematics == "nonlinear"
 
         clamped_dofs = fem.locate_dofs_topological(V, fdim, clamped_facets)
         self.bc = fem.dirichletbc(np.zeros(self.gdim, dtype=PETSc.ScalarType), clamped_dofs, V)
@@ -169,6 +195,14 @@ class ElasticSolver:
         self.work_gravity = 0.0
         self.dissipated = 0.0
         self._prefix = self._unique_prefix(cfg.petsc_prefix)
+        self.newton_its_last = 0            # Newton iterations of the last advance / solve_static
+        self.newton_its_total = 0           # all Newton iterations so far (repeated steps included)
+        self.newton_residual_last = 0.0     # |R| at convergence of the last Newton solve
+        self._fint_lin_form = None
+        if self.nonlinear:
+            t0 = time.perf_counter()
+            self._build_nonlinear_forms(w)
+            timings["nonlinear_forms"] = time.perf_counter() - t0
 
         # -- interface arrays -------------------------------------------------------------------
         t0 = time.perf_counter()
@@ -181,6 +215,8 @@ class ElasticSolver:
         self._ksp_keys: dict[int, list[str]] = {}
         self.ksp = self._make_ksp(self._prefix, None)
         self._set_dt(self.dt)
+        if self.nonlinear:                          # J at u = 0: options read, symbolic factorisation
+            self._assemble_J(1.0 - self.alpha_f, self._D, self.ksp)
         timings["factorise"] = time.perf_counter() - t0
         self._ksp_K = None
         self._ksp_M = None
@@ -190,6 +226,34 @@ class ElasticSolver:
         self.ndofs = V.dofmap.index_map.size_global * self.bs
 
     # ------------------------------------------------------------------------------------------
+    def _build_nonlinear_forms(self, w) -> None:
+        """St Venant-Kirchhoff forms, built once: f_int and K_T on ``_u_eval`` (the iterate the
+        Newton solver sets), psi on ``uh``."""
+        V, mu, lmbda = self.V, self.mu, self.lmbda
+        Id = ufl.Identity(self.gdim)
+
+        def green(u):
+            F = Id + ufl.grad(u)
+            return 0.5 * (F.T * F - Id)
+
+        def pk2(E):
+            return 2.0 * mu * E + lmbda * ufl.tr(E) * Id
+
+        self.green, self.pk2 = green, pk2
+        self._u_eval = ue = fem.Function(V, name="iterate")
+        fint = ufl.inner((Id + ufl.grad(ue)) * pk2(green(ue)), ufl.grad(w)) * ufl.dx
+        self._fint_form = fem.form(fint)
+        self._kt_form = fem.form(ufl.derivative(fint, ue, ufl.TrialFunction(V)))
+        E = green(self.uh)
+        self._psi_form = fem.form((mu * ufl.inner(E, E) + 0.5 * lmbda * ufl.tr(E) ** 2) * ufl.dx)
+        self.J = fem.petsc.create_matrix(self._kt_form)
+        self._D = None
+        self._J_ksps: set[int] = set()      # the KSPs already configured on J
+        vec = self.uh.vector
+        self._R = vec.duplicate()
+        self._du = vec.duplicate()
+        self._bnl = vec.duplicate()
+
     @staticmethod
     def _plane(plane: str, gdim: int) -> str:
         if plane == "auto":
@@ -253,6 +317,16 @@ class ElasticSolver:
         self._rC = ((1 - af) * g0, -((1 - af) * g1 + af), -(1 - af) * g2)
         cM = (1 - am) * c0 + (1 - af) * g0 * aR
         cK = (1 - af) + (1 - af) * g0 * bR
+        if self.nonlinear:                          # D = cM M + (1-af) g0 bR K; J is per iteration
+            if self._D is None:
+                self._D = self.M.duplicate(copy=True)
+            else:
+                self.M.copy(self._D, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
+            self._D.scale(cM)
+            if bR != 0.0:
+                self._D.axpy((1 - af) * g0 * bR, self.K, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
+            self.dt = dt
+            return
         if self.A is None:
             self.A = self.M.duplicate(copy=True)
         else:
@@ -423,9 +497,11 @@ class ElasticSolver:
         if dt is not None and abs(dt - self.dt) > 1e-9 * self.dt:
             self._set_dt(dt)                        # refactorises: avoid changing dt often
         # (a dt equal but for rounding, e.g. a difference of accumulated times, keeps the factors)
+        if self.nonlinear:
+            self._advance_nonlinear()
+            return
         dt = self.dt
-        am, af, gamma = self.alpha_m, self.alpha_f, self.gamma
-        c0, c1, c2 = self._c
+        af = self.alpha_f
         u, v, a = self.uh.vector, self.v_n.vector, self.a_n.vector
         b, tmp = self._b, self._tmp
         aR, bR = self.cfg.rayleigh_alpha, self.cfg.rayleigh_beta
@@ -459,6 +535,17 @@ class ElasticSolver:
 
         u.copy(self._u_old)
         self.ksp.solve(b, u)                        # u <- u_{n+1}
+        self._finish_step(F1)
+
+    def _finish_step(self, F1: PETSc.Vec) -> None:
+        """With u = u_{n+1} solved for (u_n in _u_old): a_{n+1}, v_{n+1}, dissipation, work."""
+        dt = self.dt
+        gamma = self.gamma
+        c0, c1, c2 = self._c
+        u, v, a = self.uh.vector, self.v_n.vector, self.a_n.vector
+        tmp = self._tmp
+        aR, bR = self.cfg.rayleigh_alpha, self.cfg.rayleigh_beta
+        damped = aR != 0.0 or bR != 0.0
         # a_{n+1} = c0 (u_{n+1} - u_n) - c1 v_n - c2 a_n ;  v_{n+1} = v_n + dt((1-gamma) a_n + gamma a_{n+1})
         du = self._tmp2
         u.copy(du)
@@ -482,6 +569,139 @@ class ElasticSolver:
         self.t += dt
         self.step += 1
         self._ghosts_stale = True
+
+    # -- nonlinear (St Venant-Kirchhoff) stepping -----------------------------------------------
+    def _fint(self, x: PETSc.Vec, out: PETSc.Vec) -> PETSc.Vec:
+        """out = f_int(x) (no boundary condition applied; x is copied into ``_u_eval``)."""
+        x.copy(self._u_eval.vector)
+        self._u_eval.x.scatter_forward()
+        with out.localForm() as loc:
+            loc.set(0.0)
+        fem.petsc.assemble_vector(out, self._fint_form)
+        out.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        return out
+
+    def _assemble_J(self, scale: float, D: PETSc.Mat | None, ksp: PETSc.KSP) -> None:
+        """J = scale K_T(_u_eval) + D (clamped rows/columns: identity times scale, plus D's)."""
+        J = self.J
+        J.zeroEntries()
+        fem.petsc.assemble_matrix(J, self._kt_form, bcs=[self.bc])
+        J.assemble()
+        if scale != 1.0:
+            J.scale(scale)
+        if D is not None:
+            J.axpy(1.0, D, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
+        if id(ksp) not in self._J_ksps:             # first use: options, symbolic factorisation
+            if self.solver_kind == "cg-amg":
+                J.setNearNullSpace(self._rigid_body_modes())
+            self._configure(ksp, J)
+            self._J_ksps.add(id(ksp))
+
+    def _newton(self, x: PETSc.Vec, residual, jacobian, ksp: PETSc.KSP) -> tuple[bool, int, float, float]:
+        """Newton on R(x) = 0, x updated in place: (converged, iterations, |R|, |R_0|).
+        Converged: |R| <= newton_rtol |R_0|, or the last increment |du| <= 1e-10 |x|."""
+        rtol, max_it = self.cfg.newton_rtol, self.cfg.newton_max_it
+        R, du = self._R, self._du
+        r0, dn = None, np.inf
+        it = 0
+        while True:
+            residual(x, R)
+            rn = R.norm()
+            if r0 is None:
+                r0 = rn
+            if not np.isfinite(rn):
+                return False, it, rn, r0
+            if rn <= rtol * r0 or (it > 0 and dn <= 1e-10 * x.norm()):
+                return True, it, rn, r0
+            if it == max_it:
+                return False, it, rn, r0
+            jacobian()
+            du.set(0.0)
+            ksp.solve(R, du)
+            x.axpy(-1.0, du)
+            dn = du.norm()
+            it += 1
+
+    def _advance_nonlinear(self) -> None:
+        """One step of the generalized-alpha / Newmark scheme with f_int(u) by Newton."""
+        dt = self.dt
+        am, af = self.alpha_m, self.alpha_f
+        u, v, a = self.uh.vector, self.v_n.vector, self.a_n.vector
+        b, tmp, tmp2 = self._bnl, self._tmp, self._tmp2
+        aR, bR = self.cfg.rayleigh_alpha, self.cfg.rayleigh_beta
+        damped = aR != 0.0 or bR != 0.0
+
+        if self._traction is not None:
+            self._update_traction(self.t + dt)
+        F1 = self._interface_load(self._F_np1)
+        # b = F_{n+1-af} + f_g + M rhs_M + C rhs_C  (R(x) = D x + f_int((1-af) x + af u_n) - b)
+        F1.copy(b)
+        if af != 0.0:
+            b.scale(1.0 - af)
+            b.axpy(af, self._F_n)
+        if self.f_gravity is not None:
+            b.axpy(1.0, self.f_gravity)
+        rM0, rM1, rM2 = self._rM
+        tmp.set(0.0)
+        tmp.maxpy([rM0, rM1, rM2], [u, v, a])
+        if damped:
+            rC0, rC1, rC2 = self._rC
+            tmp2.set(0.0)
+            tmp2.maxpy([rC0, rC1, rC2], [u, v, a])
+            tmp.axpy(aR, tmp2)                      # C = aR M + bR K
+        self.M.multAdd(tmp, b, b)
+        if bR != 0.0:
+            tmp2.scale(bR)
+            self.K.multAdd(tmp2, b, b)
+        fem.petsc.set_bc(b, [self.bc])
+
+        u_old = self._u_old
+        u.copy(u_old)
+        u.axpy(dt, v)                               # predictor: a_{n+1} = a_n
+        u.axpy(0.5 * dt * dt, a)
+
+        def residual(x, R):
+            ue = self._tmp2
+            x.copy(ue)
+            if af != 0.0:
+                ue.scale(1.0 - af)
+                ue.axpy(af, u_old)
+            self._fint(ue, R)
+            self._D.multAdd(x, R, R)
+            R.axpy(-1.0, b)
+            fem.petsc.set_bc(R, [self.bc])
+
+        ok, its, rn, r0 = self._newton(u, residual, lambda: self._assemble_J(1.0 - af, self._D, self.ksp),
+                                       self.ksp)
+        self.newton_its_last = its
+        self.newton_its_total += its
+        self.newton_residual_last = rn
+        if not ok:
+            u_old.copy(u)                           # leave the state at t_n
+            self._ghosts_stale = True
+            raise RuntimeError(f"structure Newton did not converge at t = {self.t + dt:.6g}, step "
+                               f"{self.step + 1}, residual {rn:.3e} (relative {rn / r0 if r0 else 0.0:.3e}) "
+                               f"after {its} iterations (structure.newton_max_it = "
+                               f"{self.cfg.newton_max_it}, newton_rtol = {self.cfg.newton_rtol:g})")
+        self._finish_step(F1)
+
+    def internal_force(self) -> np.ndarray:
+        """f_int(u) at the owned dofs, (n_owned_nodes, gdim), without the clamped condition (the
+        clamped rows hold the reactions): (P(u), grad w) in nonlinear mode, (sigma(u), epsilon(w))
+        in linear mode (that form is built on the first call)."""
+        out = self._tmp
+        if self.nonlinear:
+            self._fint(self.uh.vector, out)
+        else:
+            if self._fint_lin_form is None:
+                w = ufl.TestFunction(self.V)
+                self._fint_lin_form = fem.form(ufl.inner(self.sigma(self.uh), epsilon(w)) * ufl.dx)
+            self.uh.x.scatter_forward()
+            with out.localForm() as loc:
+                loc.set(0.0)
+            fem.petsc.assemble_vector(out, self._fint_lin_form)
+            out.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        return out.array.reshape(-1, self.bs).copy()
 
     def _scatter(self) -> None:
         if getattr(self, "_ghosts_stale", True):
@@ -511,9 +731,19 @@ class ElasticSolver:
         self._interface_load(out)
         return out
 
-    def solve_static(self) -> None:
+    def solve_static(self, load_steps: int = 1) -> None:
         """K u = F (held loads at the current time, plus gravity); v = a = 0. The work counter
-        is set to the work of a slowly applied load, 1/2 F.u, so "total" starts at 0."""
+        is set to the work of a slowly applied load, 1/2 F.u, so "total" starts at 0.
+
+        Nonlinear mode: f_int(u) = F + f_g by Newton (J = K_T) from u = 0, the load applied in
+        ``load_steps`` equal increments (an increment whose Newton fails is halved, up to 10
+        times). The work of the slowly (proportionally) applied dead load is the strain energy
+        at equilibrium; it is split between ``work`` and ``work_gravity`` as F.u : f_g.u."""
+        if isinstance(load_steps, bool) or not isinstance(load_steps, int) or load_steps < 1:
+            raise ValueError(f"solve_static: load_steps = {load_steps!r}, expected an integer >= 1")
+        if self.nonlinear:
+            self._solve_static_nonlinear(load_steps)
+            return
         if self._ksp_K is None:
             self._ksp_K = self._make_ksp(self._prefix + "static_", None)
             if self.solver_kind == "cg-amg":
@@ -531,9 +761,60 @@ class ElasticSolver:
         self.work_gravity = 0.5 * self.f_gravity.dot(self.uh.vector) if self.f_gravity is not None else 0.0
         self._ghosts_stale = True
 
+    def _solve_static_nonlinear(self, load_steps: int) -> None:
+        if self._ksp_K is None:
+            self._ksp_K = self._make_ksp(self._prefix + "static_", None)
+        F = self._loads_now(self._F_n)
+        Ftot = self._bnl
+        F.copy(Ftot)
+        if self.f_gravity is not None:
+            Ftot.axpy(1.0, self.f_gravity)
+        fem.petsc.set_bc(Ftot, [self.bc])
+        u, u_old = self.uh.vector, self._u_old
+        u.set(0.0)
+        lam_box = [0.0]
+
+        def residual(x, R):
+            self._fint(x, R)
+            R.axpy(-lam_box[0], Ftot)
+            fem.petsc.set_bc(R, [self.bc])
+
+        lam, dlam, halvings, its_all = 0.0, 1.0 / load_steps, 0, 0
+        while lam < 1.0:
+            target = 1.0 if lam + dlam > 1.0 - 1e-12 else lam + dlam
+            lam_box[0] = target
+            u.copy(u_old)
+            ok, its, rn, r0 = self._newton(u, residual, lambda: self._assemble_J(1.0, None, self._ksp_K),
+                                           self._ksp_K)
+            its_all += its
+            self.newton_its_total += its
+            self.newton_residual_last = rn
+            if ok:
+                lam = target
+                continue
+            u_old.copy(u)
+            halvings += 1
+            dlam *= 0.5
+            if halvings > 10:
+                self._ghosts_stale = True
+                raise RuntimeError(f"structure Newton did not converge at t = {self.t:.6g}, step "
+                                   f"{self.step} (static solve, load factor {target:.4g}), residual "
+                                   f"{rn:.3e} (relative {rn / r0 if r0 else 0.0:.3e}); try more "
+                                   f"load_steps or a larger structure.newton_max_it")
+        self.newton_its_last = its_all
+        self.v_n.vector.set(0.0)
+        self.a_n.vector.set(0.0)
+        self._ghosts_stale = True
+        psi = self._strain_energy()
+        wF = F.dot(u)
+        wg = self.f_gravity.dot(u) if self.f_gravity is not None else 0.0
+        r = psi / (wF + wg) if wF + wg != 0.0 else 0.0
+        self.work, self.work_gravity = r * wF, r * wg
+
     def equilibrate(self) -> None:
         """a_n = M^-1 (F_n - K u_n - C v_n) with the loads held now: the consistent initial
-        acceleration (e.g. after removing the static load to release a free vibration)."""
+        acceleration (e.g. after removing the static load to release a free vibration);
+        f_int(u_n) in place of K u_n in nonlinear mode (C = aR M + bR K in both)."""
         if self._ksp_M is None:
             self._ksp_M = self._make_ksp(self._prefix + "mass_", None, mass=True)
             self._configure(self._ksp_M, self.M)
@@ -541,7 +822,10 @@ class ElasticSolver:
         F.copy(self._b)
         if self.f_gravity is not None:
             self._b.axpy(1.0, self.f_gravity)
-        self.K.mult(self.uh.vector, self._tmp)
+        if self.nonlinear:
+            self._fint(self.uh.vector, self._tmp)
+        else:
+            self.K.mult(self.uh.vector, self._tmp)
         self._b.axpy(-1.0, self._tmp)
         aR, bR = self.cfg.rayleigh_alpha, self.cfg.rayleigh_beta
         if aR or bR:
@@ -577,14 +861,22 @@ class ElasticSolver:
     def energies(self) -> dict:
         """kinetic = 1/2 v.M v, strain = 1/2 u.K u, work (interface loads, cumulative),
         work_gravity, dissipated (Rayleigh damping), total = kinetic + strain + dissipated
-        - work - work_gravity (constant for Newmark average acceleration)."""
+        - work - work_gravity (constant for Newmark average acceleration). Nonlinear mode:
+        strain = (psi(u), 1), the St Venant-Kirchhoff energy."""
         self.M.mult(self.v_n.vector, self._tmp)
         kin = 0.5 * self.v_n.vector.dot(self._tmp)
-        self.K.mult(self.uh.vector, self._tmp)
-        strain = 0.5 * self.uh.vector.dot(self._tmp)
+        if self.nonlinear:
+            strain = self._strain_energy()
+        else:
+            self.K.mult(self.uh.vector, self._tmp)
+            strain = 0.5 * self.uh.vector.dot(self._tmp)
         return {"kinetic": kin, "strain": strain, "work": self.work,
                 "work_gravity": self.work_gravity, "dissipated": self.dissipated,
                 "total": kin + strain + self.dissipated - self.work - self.work_gravity}
+
+    def _strain_energy(self) -> float:
+        self.uh.x.scatter_forward()
+        return self.comm.allreduce(fem.assemble_scalar(self._psi_form), op=MPI.SUM)
 
     def point_displacement(self, points) -> np.ndarray:
         """u at points (p, gdim) -> (p, gdim), on all ranks (NaN outside the mesh)."""
@@ -635,7 +927,12 @@ class StructureWriter:
     Mises stress (cell-wise, DG0):
 
         s = sigma - tr(sigma_3d)/3 I,   sigma_vm = sqrt(3/2 s:s),
-        with sigma_zz = lambda tr(epsilon) in plane strain, 0 in plane stress."""
+        with sigma_zz = lambda tr(epsilon) in plane strain, 0 in plane stress.
+
+    Nonlinear mode: the Cauchy stress sigma = F S F^T / det F (on the reference mesh), with
+    sigma_zz = lambda tr(E) / det F in plane strain (F_zz = 1, S_zz = lambda tr E: exact for
+    St Venant-Kirchhoff), 0 in plane stress, where det F includes the thickness stretch
+    F_zz = sqrt(1 + 2 E_zz), E_zz = -lambda*/(2 mu) tr E."""
 
     def __init__(self, solver: ElasticSolver, path):
         self.solver = s = solver
@@ -648,9 +945,19 @@ class StructureWriter:
         self.u1 = fem.Function(self.V1, name="displacement")
         Q = fem.FunctionSpace(domain, ("DG", 0))
         self.vm = fem.Function(Q, name="von_mises")
-        sig = s.sigma(s.uh)
+        if s.nonlinear:
+            Id = ufl.Identity(s.gdim)
+            Fd = Id + ufl.grad(s.uh)
+            E = s.green(s.uh)
+            Jd = ufl.det(Fd)
+            if s.plane == "stress":
+                Jd = Jd * ufl.sqrt(1.0 + 2.0 * (-s.lmbda / (2.0 * s.mu) * ufl.tr(E)))
+            sig = Fd * s.pk2(E) * Fd.T / Jd
+            szz_nl = s._szz * ufl.tr(E) / Jd
+        else:
+            sig = s.sigma(s.uh)
         if s.gdim == 2:
-            szz = s._szz * ufl.tr(epsilon(s.uh))
+            szz = s._szz * ufl.tr(epsilon(s.uh)) if not s.nonlinear else szz_nl
             sxx, syy, sxy = sig[0, 0], sig[1, 1], sig[0, 1]
             vm = ufl.sqrt(0.5 * ((sxx - syy) ** 2 + (syy - szz) ** 2 + (szz - sxx) ** 2) + 3 * sxy ** 2)
         else:

@@ -69,7 +69,7 @@ def _geometry(s):
     n = s.n_particles
     out = dict(vstar=np.zeros((n, 2)), divr=np.zeros(n), L=np.zeros((n, 2, 2)), rho=np.zeros(n),
                gradC=np.zeros((n, 2)))
-    sph.predictor(s.x, s.v, s.p, s.kind, s.start, s.nbr, s.W, s.F, s.V, 1000.0, 0.0, 1e-6,
+    sph.predictor(s.x, s.v, s.p, s.kind, s.start, s.nbr, s.W, s.F, s.V, 1000.0, 0.0, np.zeros(n), 1e-6,
                   np.zeros(2), 1e-3, s.w_dx, s.W0, False, 1.0, out["vstar"], out["divr"], out["L"],
                   out["rho"], out["gradC"])
     return out
@@ -162,3 +162,22 @@ def test_seed_laplacian_off_by_lattice_sum():
     ratio = np.median(lap[interior]) / 4.0
     assert ratio == pytest.approx(np.median(geo["divr"][interior]) / 2.0, rel=1e-9)
     assert abs(ratio - 1) > 0.01
+
+
+def test_eddy_viscosity_exact_on_shear_and_zero_on_rigid_motion():
+    """SPS (Smagorinsky) nu_t = (C_s dx)^2 |S|: |S| = gamma for the simple shear u = (gamma y, 0)
+    wherever the support is full or cut (corrected gradient), 0 for a rigid rotation."""
+    s = _block_solver(turbulence="sps")
+    fl = s.kind == 0
+    cs_dx2 = (0.12 * s.dx) ** 2
+    out = np.empty(s.n_particles)
+    gamma = 3.0
+    s.v[:] = 0.0
+    s.v[:, 0] = gamma * s.x[:, 1]
+    sph.eddy_viscosity(s.x, s.v, s.kind, s.start, s.nbr, s.F, s.V, cs_dx2, out)
+    assert np.allclose(out[fl], cs_dx2 * gamma, rtol=1e-9)       # interior, edges and corners
+    omega = 2.0
+    s.v[:, 0] = -omega * s.x[:, 1]
+    s.v[:, 1] = omega * s.x[:, 0]
+    sph.eddy_viscosity(s.x, s.v, s.kind, s.start, s.nbr, s.F, s.V, cs_dx2, out)
+    assert np.abs(out[fl]).max() < 1e-9 * cs_dx2 * omega
