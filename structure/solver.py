@@ -60,9 +60,11 @@ a, v from the same Newmark updates, so R(u) = D u + f_int((1-alpha_f) u + alpha_
 D = (1-alpha_m) c0 M + (1-alpha_f) g0 C and b made of u_n, v_n, a_n and the loads. Rayleigh
 damping stays C = alpha_R M + beta_R K, K the small-strain stiffness. Newton on R: Jacobian
 J = D + (1-alpha_f) K_T(u_{n+1-alpha_f}), assembled and factorised at every iteration (same KSP
-kind as A), started from the predictor u_n + dt v_n + dt^2/2 a_n (i.e. a_{n+1} = a_n), stopped
+kind as A), started from the predictor u_n + dt v_n (adding dt^2/2 a_n, the a_{n+1} = a_n
+predictor, extrapolates the high-frequency content of a_n: up to twice the iterations), stopped
 at |R| <= newton_rtol |R_0| or |du| <= 1e-10 |u|; newton_max_it iterations without that raise a
-RuntimeError. The forms of f_int, K_T and psi are built once, on a Function holding the iterate.
+RuntimeError (the state is left at t_n). The forms of f_int, K_T and psi are built once, on a
+Function holding the iterate.
 Loads: nodal forces (``write_force``) enter R as they are (the fluid computes them on the
 current surface); a traction (``set_traction``) is a dead load per unit reference area.
 Statics: f_int(u) = F + f_g by Newton with J = K_T from u = 0 (load steps on request, halved on
@@ -86,6 +88,7 @@ from structure.mesh import MeshError, read_mesh
 from workflows.config import ConfigError
 
 _PREFIX_COUNT: dict[str, int] = {}
+_NEWTON_STOL = 1e-10        # Newton also stops when the last increment |du| <= _NEWTON_STOL |u|
 
 
 def epsilon(u):
@@ -611,7 +614,7 @@ class ElasticSolver:
                 r0 = rn
             if not np.isfinite(rn):
                 return False, it, rn, r0
-            if rn <= rtol * r0 or (it > 0 and dn <= 1e-10 * x.norm()):
+            if rn <= rtol * r0 or (it > 0 and dn <= _NEWTON_STOL * x.norm()):
                 return True, it, rn, r0
             if it == max_it:
                 return False, it, rn, r0
@@ -625,7 +628,7 @@ class ElasticSolver:
     def _advance_nonlinear(self) -> None:
         """One step of the generalized-alpha / Newmark scheme with f_int(u) by Newton."""
         dt = self.dt
-        am, af = self.alpha_m, self.alpha_f
+        af = self.alpha_f
         u, v, a = self.uh.vector, self.v_n.vector, self.a_n.vector
         b, tmp, tmp2 = self._bnl, self._tmp, self._tmp2
         aR, bR = self.cfg.rayleigh_alpha, self.cfg.rayleigh_beta
@@ -657,8 +660,7 @@ class ElasticSolver:
 
         u_old = self._u_old
         u.copy(u_old)
-        u.axpy(dt, v)                               # predictor: a_{n+1} = a_n
-        u.axpy(0.5 * dt * dt, a)
+        u.axpy(dt, v)                               # predictor u_n + dt v_n (see the docstring)
 
         def residual(x, R):
             ue = self._tmp2

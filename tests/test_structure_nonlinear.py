@@ -111,7 +111,7 @@ def test_large_deflection_cantilever_elastica(tmp_path):
                          ids=["newmark", "genalpha-damped-gravity"])
 def test_small_amplitude_dynamics_match_linear(mesh, kw):
     """A sudden tip load of 1000 N (static v/L = 1.6e-4) from rest: 20 steps of dt = 1e-3
-    (~0.8 of the first period); the tip histories agree to 1e-6 of their amplitude."""
+    (~0.8 of the first period); the tip histories agree to 1e-3 of their amplitude."""
     hist, its = {}, {}
     for kin in ("linear", "nonlinear"):
         s = make(mesh, kin, **kw)
@@ -129,7 +129,12 @@ def test_small_amplitude_dynamics_match_linear(mesh, kw):
             assert s.newton_its_total == sum(n)
     scale = np.abs(hist["linear"][:, 1]).max()
     assert scale > 1e-4
-    assert np.abs(hist["nonlinear"] - hist["linear"]).max() < 1e-6 * scale
+    diff = np.abs(hist["nonlinear"] - hist["linear"])
+    assert diff.max() < 1e-3 * scale
+    # the deflection to 1e-5 (measured 5e-8 and 4e-6, shrinking as the load squared); u_x
+    # differs at second order: the shortening (3/5) v^2/L of the bent beam, 0 in linear
+    assert diff[:, 1].max() < 1e-5 * scale
+    assert diff[:, 0].max() < 2.0 * scale ** 2 / L
     assert all(1 <= k <= 3 for k in its["nonlinear"]), its["nonlinear"]
     if not kw:                                   # Newmark, no damping: energy balance
         assert abs(e["total"]) < 1e-6 * e["work"]
