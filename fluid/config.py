@@ -16,8 +16,9 @@ class PPEConfig:
     # break: ICC 24 ms vs AMG 26 ms at 6.9k unknowns; 1.73 s (188 it) vs 0.43 s (9 it) at 123k)
     pc: Literal["auto", "icc", "jacobi", "sor", "hypre", "gamg", "none"] = "auto"
     auto_threshold: int = 15000
-    rtol: float = 1e-7     # 1e-5: 1.3-1.5x fewer iterations; with the corrected divergence it let
-    #                        the seed-size column diverge at 0.11 s (held with "difference")
+    rtol: float = 1e-5     # relative to |b|. 1e-7 took 1.3-1.5x the iterations for the same
+    #   hydrostatic, Martin & Moyce and sabo numbers (within 0.1 %); 1e-5 once let the seed-size
+    #   column diverge at 0.11 s, but only with the old "corrected" divergence (regression test)
     atol: float = 1e-9
     max_it: int = 500
     warm_start: bool = True
