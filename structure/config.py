@@ -17,7 +17,9 @@ In a scene TOML file this is the ``[structure]`` table::
     petsc_prefix = "structure_"
     kinematics = "linear"  # "linear" (small strain) | "nonlinear" (St Venant-Kirchhoff, total Lagrangian)
     newton_rtol = 1.0e-8   # nonlinear: Newton stops at |R| <= newton_rtol |R_0| (or a tiny increment)
-    newton_max_it = 20     # nonlinear: Newton iterations per step before giving up (RuntimeError)
+    newton_max_it = 20     # nonlinear: Newton iterations per step before giving up (StructureDivergence)
+    newton = "modified"    # nonlinear: "modified" (the Jacobian of the step's predictor, refreshed
+                           # when an iteration reduces |R| by less than 4x) | "full" (every iteration)
 
 Read it with ``workflows.config.from_dict(StructureConfig, table, "structure")``.
 """
@@ -48,6 +50,7 @@ class StructureConfig:
     kinematics: Literal["linear", "nonlinear"] = "linear"
     newton_rtol: float = 1.0e-8
     newton_max_it: int = 20
+    newton: Literal["modified", "full"] = "modified"
 
     def __post_init__(self):
         def bad(key, why):
@@ -85,6 +88,8 @@ class StructureConfig:
             bad("petsc_prefix", "a PETSc options prefix: letters, digits, '_', ending in '_'")
         if self.kinematics not in ("linear", "nonlinear"):
             bad("kinematics", "allowed values: 'linear', 'nonlinear'")
+        if self.newton not in ("modified", "full"):
+            bad("newton", "allowed values: 'modified', 'full'")
         if not 0.0 < self.newton_rtol < 1.0:
             bad("newton_rtol", "the relative Newton tolerance must satisfy 0 < newton_rtol < 1")
         if isinstance(self.newton_max_it, bool) or not isinstance(self.newton_max_it, int) \
@@ -103,6 +108,10 @@ class StructureConfig:
         if plane == "stress":
             lmbda = 2.0 * mu * lmbda / (lmbda + 2.0 * mu)
         return mu, lmbda
+
+
+class StructureDivergence(RuntimeError):
+    """The structure's step failed (Newton did not converge): the state is left at t_n."""
 
 
 def check_dt(dt) -> float:

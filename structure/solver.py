@@ -62,8 +62,11 @@ damping stays C = alpha_R M + beta_R K, K the small-strain stiffness. Newton on 
 J = D + (1-alpha_f) K_T(u_{n+1-alpha_f}), assembled and factorised at every iteration (same KSP
 kind as A), started from the predictor u_n + dt v_n (adding dt^2/2 a_n, the a_{n+1} = a_n
 predictor, extrapolates the high-frequency content of a_n: up to twice the iterations), stopped
-at |R| <= newton_rtol |R_0| or |du| <= 1e-10 |u|; newton_max_it iterations without that raise a
-RuntimeError (the state is left at t_n). The forms of f_int, K_T and psi are built once, on a
+at |R| <= newton_rtol max(|R_0|, |b|) or |du| <= 1e-10 |u|; newton_max_it iterations without
+that raise StructureDivergence (the state is left at t_n). ``newton = "modified"`` (default)
+keeps the Jacobian of the step's predictor while each iteration cuts |R| 4x, and reuses its
+factorisation when the same step is repeated (implicit coupling); ``"full"`` re-assembles it at
+every iteration. The forms of f_int, K_T and psi are built once, on a
 Function holding the iterate.
 Loads: nodal forces (``write_force``) enter R as they are (the fluid computes them on the
 current surface); a traction (``set_traction``) is a dead load per unit reference area.
@@ -83,7 +86,7 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from meshes.names import CLAMPED, INTERFACE
-from structure.config import StructureConfig, check_dt, time_parameters
+from structure.config import StructureConfig, StructureDivergence, check_dt, time_parameters
 from structure.mesh import MeshError, read_mesh
 from workflows.config import ConfigError
 
@@ -252,6 +255,8 @@ class ElasticSolver:
         self.J = fem.petsc.create_matrix(self._kt_form)
         self._D = None
         self._J_ksps: set[int] = set()      # the KSPs already configured on J
+        self._J_key = None                  # (dt, u_n, v_n) of the Jacobian factorised in self.ksp
+        self._J_refreshed = False
         vec = self.uh.vector
         self._R = vec.duplicate()
         self._du = vec.duplicate()
@@ -329,6 +334,7 @@ class ElasticSolver:
             if bR != 0.0:
                 self._D.axpy((1 - af) * g0 * bR, self.K, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
             self.dt = dt
+            self._J_key = None                      # the factorised Jacobian holds the old D
             return
         if self.A is None:
             self.A = self.M.duplicate(copy=True)
@@ -600,13 +606,24 @@ class ElasticSolver:
             self._configure(ksp, J)
             self._J_ksps.add(id(ksp))
 
-    def _newton(self, x: PETSc.Vec, residual, jacobian, ksp: PETSc.KSP) -> tuple[bool, int, float, float]:
+    def _newton(self, x: PETSc.Vec, residual, jacobian, ksp: PETSc.KSP, scale: float = 0.0,
+                have_J: bool = False, full: bool = False) -> tuple[bool, int, float, float]:
         """Newton on R(x) = 0, x updated in place: (converged, iterations, |R|, |R_0|).
-        Converged: |R| <= newton_rtol |R_0|, or the last increment |du| <= 1e-10 |x|."""
+        Converged: |R| <= newton_rtol max(|R_0|, scale), or the last increment
+        |du| <= 1e-10 |x|. ``scale`` is the size of the terms that cancel in R (in a dynamic
+        step |b|, the inertia and loads): a step that starts near its solution has a tiny
+        |R_0| and round-off in R of ~1e-16 scale, so |R_0| alone can be out of reach.
+
+        ``newton = "full"``: the Jacobian at every iterate. ``"modified"``: the Jacobian held in
+        ``ksp`` (``have_J``: already factorised for this x_0) is kept while each iteration
+        reduces |R| at least 4x, and re-assembled at the current iterate otherwise. Returns also
+        through ``self._J_refreshed`` whether J was re-assembled after x_0."""
         rtol, max_it = self.cfg.newton_rtol, self.cfg.newton_max_it
+        full = self.cfg.newton == "full" or full
         R, du = self._R, self._du
-        r0, dn = None, np.inf
+        r0, r_prev, dn = None, None, np.inf
         it = 0
+        self._J_refreshed = False
         while True:
             residual(x, R)
             rn = R.norm()
@@ -614,15 +631,19 @@ class ElasticSolver:
                 r0 = rn
             if not np.isfinite(rn):
                 return False, it, rn, r0
-            if rn <= rtol * r0 or (it > 0 and dn <= _NEWTON_STOL * x.norm()):
+            if rn <= rtol * max(r0, scale) or (it > 0 and dn <= _NEWTON_STOL * x.norm()):
                 return True, it, rn, r0
             if it == max_it:
                 return False, it, rn, r0
-            jacobian()
+            if full or not have_J or (r_prev is not None and rn > 0.25 * r_prev):
+                jacobian()                          # at the point of the last residual
+                self._J_refreshed = it > 0 or self._J_refreshed
+                have_J = True
             du.set(0.0)
             ksp.solve(R, du)
             x.axpy(-1.0, du)
             dn = du.norm()
+            r_prev = rn
             it += 1
 
     def _advance_nonlinear(self) -> None:
@@ -673,15 +694,23 @@ class ElasticSolver:
             R.axpy(-1.0, b)
             fem.petsc.set_bc(R, [self.bc])
 
+        # modified Newton: the Jacobian at the predictor is a function of (u_n, v_n, dt) only, so
+        # the implicit coupling's sub-iterations, which repeat the step from the same state,
+        # reuse its factorisation (deterministic: a continuation after load_state is bit-identical)
+        key = self._J_key
+        have_J = (self.cfg.newton == "modified" and key is not None and key[0] == dt
+                  and np.array_equal(key[1], u_old.array) and np.array_equal(key[2], v.array))
         ok, its, rn, r0 = self._newton(u, residual, lambda: self._assemble_J(1.0 - af, self._D, self.ksp),
-                                       self.ksp)
+                                       self.ksp, scale=b.norm(), have_J=have_J)
+        self._J_key = (None if self._J_refreshed or self.cfg.newton == "full"
+                       else (dt, u_old.array.copy(), v.array.copy()))
         self.newton_its_last = its
         self.newton_its_total += its
         self.newton_residual_last = rn
         if not ok:
             u_old.copy(u)                           # leave the state at t_n
             self._ghosts_stale = True
-            raise RuntimeError(f"structure Newton did not converge at t = {self.t + dt:.6g}, step "
+            raise StructureDivergence(f"structure Newton did not converge at t = {self.t + dt:.6g}, step "
                                f"{self.step + 1}, residual {rn:.3e} (relative {rn / r0 if r0 else 0.0:.3e}) "
                                f"after {its} iterations (structure.newton_max_it = "
                                f"{self.cfg.newton_max_it}, newton_rtol = {self.cfg.newton_rtol:g})")
@@ -787,7 +816,7 @@ class ElasticSolver:
             lam_box[0] = target
             u.copy(u_old)
             ok, its, rn, r0 = self._newton(u, residual, lambda: self._assemble_J(1.0, None, self._ksp_K),
-                                           self._ksp_K)
+                                           self._ksp_K, full=True)   # statics: full Newton
             its_all += its
             self.newton_its_total += its
             self.newton_residual_last = rn
@@ -799,7 +828,7 @@ class ElasticSolver:
             dlam *= 0.5
             if halvings > 10:
                 self._ghosts_stale = True
-                raise RuntimeError(f"structure Newton did not converge at t = {self.t:.6g}, step "
+                raise StructureDivergence(f"structure Newton did not converge at t = {self.t:.6g}, step "
                                    f"{self.step} (static solve, load factor {target:.4g}), residual "
                                    f"{rn:.3e} (relative {rn / r0 if r0 else 0.0:.3e}); try more "
                                    f"load_steps or a larger structure.newton_max_it")

@@ -135,7 +135,9 @@ def test_small_amplitude_dynamics_match_linear(mesh, kw):
     # differs at second order: the shortening (3/5) v^2/L of the bent beam, 0 in linear
     assert diff[:, 1].max() < 1e-5 * scale
     assert diff[:, 0].max() < 2.0 * scale ** 2 / L
-    assert all(1 <= k <= 3 for k in its["nonlinear"]), its["nonlinear"]
+    # modified Newton (the default): the predictor's Jacobian, kept while |R| drops 4x per
+    # iteration (measured 2-4 iterations here; full Newton 2-3)
+    assert all(1 <= k <= 6 for k in its["nonlinear"]), its["nonlinear"]
     if not kw:                                   # Newmark, no damping: energy balance
         assert abs(e["total"]) < 1e-6 * e["work"]
 
@@ -184,3 +186,28 @@ def test_newton_failure_message_and_state(mesh):
     with pytest.raises(RuntimeError, match=r"structure Newton did not converge at t = 0\.001, step 1, residual"):
         s.advance()
     assert s.step == 0 and s.t == 0.0 and not s.uh.vector.array.any()
+
+
+def test_modified_newton_matches_full_and_reuses_the_factorisation_on_a_repeated_step(mesh):
+    """newton = "modified" and "full" converge to the same step (to the Newton tolerance); a step
+    repeated from a saved state (an implicit coupling sub-iteration) reuses the factorised
+    Jacobian and gives the bit-identical result."""
+    tips = {}
+    for nw in ("full", "modified"):
+        s = make(mesh, "nonlinear", newton=nw)
+        tip_traction(s, 2.0e5, T_)
+        for _ in range(5):
+            s.advance()
+        st = s.save_state()
+        s.advance()
+        first = s.uh.vector.array.copy()
+        s.load_state(st)
+        n_assembled = s._J_key is not None
+        s.advance()
+        np.testing.assert_array_equal(s.uh.vector.array, first)
+        if nw == "modified":
+            assert n_assembled            # the key of the factorised Jacobian survived load_state
+        tips[nw] = s.point_displacement([[L, 0.0]])[0]
+    scale = np.abs(tips["full"]).max()
+    assert scale > 1e-3 * L
+    np.testing.assert_allclose(tips["modified"], tips["full"], rtol=0, atol=1e-7 * scale)

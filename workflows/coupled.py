@@ -418,6 +418,7 @@ def run_fluid_side(wf: Workflow, sections: dict, setup: SceneSetup, out: RunOutp
     from coupling.transport import PeerError
     from fluid.output import FluidOutputs, plot_series
     from fluid.solver import PHASES, FluidDivergence, SPHSolver
+    from structure.config import StructureDivergence
 
     scene, fcfg, ccfg, ocfg = sections["scene"], sections["fluid"], sections["coupling"], sections["output"]
     wall0 = time.perf_counter()
@@ -507,6 +508,8 @@ def run_fluid_side(wf: Workflow, sections: dict, setup: SceneSetup, out: RunOutp
                 bar.set_postfix_str(f", {rep.iterations} it, |u|max {rep.max_displacement:.2e} m")
     except FluidDivergence as e:
         status, error = "diverged", f"fluid: {e}"
+    except StructureDivergence as e:
+        status, error = "diverged", f"structure: {e}"
     except PeerError as e:
         status, error = "peer-failed", str(e)
     except CouplingError as e:
