@@ -32,6 +32,7 @@ class CouplingConfig:
     subcycle: int = 1                     # structure steps per window
     remap_fraction: float = 0.1           # re-map when the interface moved > this * dx
     rotate_layers: bool = True            # boundary layers behind the face follow its rotation (2-D)
+    wall_velocity: Literal["displacement", "structure"] = "displacement"   # see coupling.schemes
     transport: Literal["inprocess", "mpi"] = "inprocess"
     solid_ranks: int = 1
     peer_timeout_s: float = 10.0
@@ -47,6 +48,9 @@ class CouplingConfig:
         if not (0.0 < self.convergence < 1.0):
             raise ConfigError(f"coupling.convergence: {self.convergence} must be in (0, 1) "
                               "(a relative tolerance)")
+        if self.wall_velocity not in ("displacement", "structure"):
+            raise ConfigError(f"coupling.wall_velocity: {self.wall_velocity!r}; allowed values: "
+                              "'displacement', 'structure'")
         if self.window < 1:
             raise ConfigError(f"coupling.window: {self.window} must be >= 1 fluid steps")
         if self.subcycle < 1:

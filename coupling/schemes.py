@@ -10,6 +10,17 @@ Forces handed to the solid are the fluid forces averaged over the window, mapped
 the fluid's wall follows the mapped (consistent) displacement, linearly interpolated over the
 window from its accepted start to the end-of-window value (the current one for explicit).
 
+The wall's velocity (``wall_velocity``): ``"displacement"`` (default) gives the fluid the
+velocity of the wall's own move over the window, (u_p,end - u_p,start)/dt (explicit: of the jump
+from the last window's place), so the particles' positions and the velocity the PPE sees agree
+(geometric conservation); ``"structure"`` passes the structure's velocity, which for Newmark's
+average acceleration is v_{n+1} = 2 (u_{n+1} - u_n)/dt - v_n: it carries Newmark's undamped
+period-2 mode into the fluid's pressure. Measured: on the analytic added-mass case (m_a/m = 4)
+Aitken needs 3.0 iterations per window against 4.0, constant relaxation 3.1 against 24.9
+(tests/test_coupling_schemes.py); on the SPH elastic gate the "structure" velocity let a
+period-2 force oscillation (0 and 100 N/m on alternate steps) grow until the fluid diverged at
+t = 0.096 s (nonlinear gate), where "displacement" runs on.
+
 Diagnostics per window (:class:`StepReport`): iterations, residual (relative L2 of the
 displacement update), relaxation factor, the work done by the fluid on the structure at the
 interface (trapezoidal in the force, matching Newmark's energy identity) and the solid's own
@@ -314,6 +325,10 @@ class SerialExplicit(Scheme):
 
     def _iterate(self):
         up, vp, th = self._wall(self.u, self.v)
+        if self.cfg.wall_velocity == "displacement":   # the wall jumped here from last window's place
+            last = getattr(self, "_up_last", None)
+            vp = (up - (self._up_ref if last is None else last)) / self.window_dt
+            self._up_last = up
         self.force_points = self._fluid_window(up, up, vp, th, th)
         self.u_points = up
         F = self.mapping.conservative(self.force_points)
@@ -400,6 +415,8 @@ class SerialImplicit(Scheme):
                 self.u, self.force_nodes = u0, F0_nodes
             # solve, write, advance
             up, vp, th = self._wall(ug, vg)
+            if cfg.wall_velocity == "displacement":
+                vp = (up - up0) / self.window_dt
             Fp = self._fluid_window(up0, up, vp, th0, th)
             F = self.mapping.conservative(Fp)
             u, v, work = self._solid_window(F)

@@ -610,7 +610,8 @@ class ElasticSolver:
                 have_J: bool = False, full: bool = False) -> tuple[bool, int, float, float]:
         """Newton on R(x) = 0, x updated in place: (converged, iterations, |R|, |R_0|).
         Converged: |R| <= newton_rtol max(|R_0|, scale), or the last increment
-        |du| <= 1e-10 |x|. ``scale`` is the size of the terms that cancel in R (in a dynamic
+        |du| <= 1e-10 |x|, or (round-off floor) an iteration with a fresh Jacobian that did
+        not halve |R| <= 1e-5 max(|R_0|, scale). ``scale`` is the size of the terms that cancel in R (in a dynamic
         step |b|, the inertia and loads): a step that starts near its solution has a tiny
         |R_0| and round-off in R of ~1e-16 scale, so |R_0| alone can be out of reach.
 
@@ -623,6 +624,7 @@ class ElasticSolver:
         R, du = self._R, self._du
         r0, r_prev, dn = None, None, np.inf
         it = 0
+        fresh = False                               # the last solve used J at its own iterate
         self._J_refreshed = False
         while True:
             residual(x, R)
@@ -631,14 +633,20 @@ class ElasticSolver:
                 r0 = rn
             if not np.isfinite(rn):
                 return False, it, rn, r0
-            if rn <= rtol * max(r0, scale) or (it > 0 and dn <= _NEWTON_STOL * x.norm()):
+            ref = max(r0, scale)
+            if rn <= rtol * ref or (it > 0 and dn <= _NEWTON_STOL * x.norm()):
+                return True, it, rn, r0
+            # the round-off floor: an exact Newton step that no longer halves a residual already
+            # cut 1e5-fold (measured on the gate: 9e-4 -> 2e-10 -> 5.2e-11 -> 5.3e-11 ...)
+            if fresh and rn > 0.5 * r_prev and rn <= 1e-5 * ref:
                 return True, it, rn, r0
             if it == max_it:
                 return False, it, rn, r0
+            fresh = False
             if full or not have_J or (r_prev is not None and rn > 0.25 * r_prev):
                 jacobian()                          # at the point of the last residual
                 self._J_refreshed = it > 0 or self._J_refreshed
-                have_J = True
+                have_J = fresh = True
             du.set(0.0)
             ksp.solve(R, du)
             x.axpy(-1.0, du)

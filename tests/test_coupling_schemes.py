@@ -93,17 +93,23 @@ def test_explicit_moves_the_fluid_wall_consistently():
                            np.c_[2e-2 * np.cos(20 * t) * X[:, 1], 0 * X[:, 0]])
     fl = AnalyticFluid(pts, hydro, dt=1e-3)
     so = PrescribedSolid(nodes, facets, motion)
-    s = make_scheme(cfg(scheme="serial-explicit", rotate_layers=False), fl, so)
+    s = make_scheme(cfg(scheme="serial-explicit", rotate_layers=False, wall_velocity="structure"), fl, so)
     s.run(windows=5)
     M = NearestSurfaceMap(nodes, facets, pts)
     u4, v4 = motion(4e-3, nodes)                       # the fluid's 5th step saw the 4th state
     assert np.array_equal(fl._u, M.consistent(u4))
     assert np.array_equal(fl._v, M.consistent(v4))
+    # wall_velocity = "displacement" (default): the velocity of the wall's jump, u4 - u3 over dt
+    fl3 = AnalyticFluid(pts, hydro, dt=1e-3)
+    s3 = make_scheme(cfg(scheme="serial-explicit", rotate_layers=False), fl3, PrescribedSolid(nodes, facets, motion))
+    s3.run(windows=5)
+    u3, _ = motion(3e-3, nodes)
+    np.testing.assert_allclose(fl3._v, (M.consistent(u4) - M.consistent(u3)) / 1e-3, rtol=1e-12, atol=1e-15)
     # consistent mapping of the linear-in-y field is exact on the wall
     assert np.abs(fl._u[:, 0] - 1e-3 * np.sin(20 * 4e-3) * pts[:, 1]).max() < 1e-18
     # with the layers rotating with the face (the default) the offset particles turn too
     fl2 = AnalyticFluid(pts, hydro, dt=1e-3)
-    s2 = make_scheme(cfg(scheme="serial-explicit"), fl2, PrescribedSolid(nodes, facets, motion))
+    s2 = make_scheme(cfg(scheme="serial-explicit", wall_velocity="structure"), fl2, PrescribedSolid(nodes, facets, motion))
     s2.run(windows=5)
     up, vp, th = M.motion(u4, v4)
     np.testing.assert_allclose(fl2._u, up, rtol=0, atol=1e-15)
@@ -165,17 +171,38 @@ def added_mass_case(ma=4.0):
     return fl, so
 
 
+def test_implicit_wall_velocity_is_the_velocity_of_the_wall_displacement():
+    """wall_velocity = "displacement": in each implicit window the wall moves from its accepted
+    place to the guess, and the fluid gets that move over dt as its velocity (the geometric
+    conservation the PPE needs); "structure" passes the structure's own (Newmark) velocity."""
+    nodes, facets = wall()
+    pts = particles()
+    motion = lambda t, X: (np.c_[1e-3 * np.sin(20 * t) * X[:, 1], 0 * X[:, 0]],
+                           np.c_[2e-2 * np.cos(20 * t) * X[:, 1], 0 * X[:, 0]])
+    M = NearestSurfaceMap(nodes, facets, pts)
+    for wv in ("displacement", "structure"):
+        fl = AnalyticFluid(pts, hydro, dt=1e-3)
+        s = make_scheme(cfg(scheme="serial-implicit", rotate_layers=False, wall_velocity=wv), fl,
+                        PrescribedSolid(nodes, facets, motion))
+        s.run(windows=4)                   # a prescribed motion: converged at the 2nd iteration
+        u3, _ = motion(3e-3, nodes)
+        u4, v4 = motion(4e-3, nodes)
+        want = (M.consistent(u4) - M.consistent(u3)) / 1e-3 if wv == "displacement" else M.consistent(v4)
+        np.testing.assert_allclose(fl._v, want, rtol=1e-12, atol=1e-15)
+
+
 def test_added_mass_explicit_unstable_implicit_converges_aitken_faster():
+    """With the structure's (Newmark) wall velocity, the hard case for the accelerations."""
     fl, so = added_mass_case()
     # explicit: lagged added mass, amplification |lambda|^2 = m_a / (2 M) = 2 > 1
-    s = make_scheme(cfg(scheme="serial-explicit"), fl, so)
+    s = make_scheme(cfg(scheme="serial-explicit", wall_velocity="structure"), fl, so)
     s.run(windows=100)
     u_exp = np.abs(s.u).max()
     runs = {}
     for acc in ("aitken", "constant", "iqn-ils"):
         fl, so = added_mass_case()
         s = make_scheme(cfg(scheme="serial-implicit", acceleration=acc, convergence=1e-8,
-                            **{"max-iterations": 100}), fl, so)
+                            wall_velocity="structure", **{"max-iterations": 100}), fl, so)
         s.run(windows=100)
         runs[acc] = (s.summary()["iterations_mean"], np.abs(s.u).max(), s.u.copy())
     print("explicit max|u|", u_exp, "implicit", runs)
@@ -185,6 +212,16 @@ def test_added_mass_explicit_unstable_implicit_converges_aitken_faster():
     assert np.abs(runs["aitken"][2] - runs["constant"][2]).max() <= 1e-6 * runs["aitken"][1]
     assert u_exp > 1e3 * runs["aitken"][1]             # explicit blew up; implicit stays bounded
     assert runs["aitken"][1] < 2e-3                     # |F| <= 1 N, k = 1e3: |u| <= 2 F/k
+    # the displacement-consistent wall velocity (the default) conditions the fixed point better:
+    # measured 3.0 (Aitken) and 3.07 (constant 0.5) iterations per window against 4.0 and 24.9,
+    # the same response to 0.4 % (the added-mass term's time discretisation differs)
+    for acc, most in (("aitken", 3.5), ("constant", 4.0)):
+        fl, so = added_mass_case()
+        s = make_scheme(cfg(scheme="serial-implicit", acceleration=acc, convergence=1e-8,
+                            **{"max-iterations": 100}), fl, so)
+        s.run(windows=100)
+        assert s.summary()["iterations_mean"] <= most
+        assert np.abs(s.u - runs["aitken"][2]).max() <= 1e-2 * runs["aitken"][1]
 
 
 def test_no_relaxation_diverges_with_clear_error():
