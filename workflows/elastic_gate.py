@@ -36,10 +36,12 @@ wetted face), ``probes.csv`` (gauges on the wetted face: ``scene.gauge_heights``
 (meter ``gate``: total pressure force, N/m), ``coupling.csv``, ``structure.xdmf``
 (displacement, von Mises stress), ``particles.h5/.xdmf``, ``snap_*.png`` and plots.
 
-Status (measured, see README): the run stops at t = 0.233 s when the fluid diverges beside
-the gate as it swings back, after the tip has reached 60 mm (76 % of the gate's length) at
-0.12 s. Linear elasticity moves the gate's upstream corner down where a real gate's tip rises:
-this scene most likely needs a geometrically nonlinear structure model.
+Status (measured, see README): with the default St Venant-Kirchhoff gate
+(``structure.kinematics = "nonlinear"``) the run reaches 0.4 s (98 ms/step, 5.1 sub-iterations);
+the free end peaks at ux = 38.9 mm, uy = +10.1 mm at t = 0.125 s. The linear gate also runs to
+0.4 s but overshoots (54.8 mm) and its tip moves down. Both needed the displacement-consistent
+wall velocity (``coupling.wall_velocity``): with the structure's Newmark velocity the force on
+the gate alternated step by step until the fluid diverged (0.096 s nonlinear, 0.233 s linear).
 
 Reference: Antoci C., Gallati M., Sibilla S. (2007), Numerical simulation of fluid-structure
 interaction by SPH, Computers & Structures 85, 879-890 (experiment and figure of the gate's
