@@ -26,6 +26,9 @@ def test_implicit_smoke(tmp_path):
     assert isinstance(s["interface_energy_balance"], dict)
     assert isinstance(s["one_way_verdict"]["one_way_ok"], bool)
     assert s["one_way_verdict"]["added_mass_ratio"] > 1          # rubber gate: strong added mass
+    st = s["structure"]                                         # from structure_stats.json
+    assert st["kinematics"] == "nonlinear" and st["advances"] >= s["steps"]
+    assert st["newton_iterations_per_advance"] >= 1
     tip = np.genfromtxt(tmp_path / "gate_tip.csv", delimiter=",", skip_header=1, names=True)
     assert tip.dtype.names == ("t", "ux", "uy") and len(tip) == 3
     assert tip["ux"][-1] > 0                                     # pushed downstream (+x)

@@ -187,6 +187,9 @@ def make_solid_participant(sections: dict, mesh_file: Path, out_dir: Path, comm=
     return WritingSolid(solver, out_dir / "structure.xdmf", sections["output"].xdmf_dt)
 
 
+STRUCTURE_STATS = "structure_stats.json"
+
+
 class WritingSolid:
     """:class:`coupling.participants.SolidParticipant` plus the structure XDMF.
 
@@ -203,6 +206,7 @@ class WritingSolid:
         self.path, self.every = xdmf_path, float(xdmf_dt)
         self._next = 0.0
         self._last = None
+        self.advances = 0          # structure steps taken, repeated (implicit) ones included
 
     t = property(lambda self: self.solver.t)
     dt = property(lambda self: self.solver.dt)
@@ -215,6 +219,7 @@ class WritingSolid:
 
     def advance(self, dt):
         self._p.advance(dt)
+        self.advances += 1
 
     def read_displacement(self):
         return self._p.read_displacement()
@@ -243,9 +248,23 @@ class WritingSolid:
                 while self._next <= t + 1e-12:
                     self._next += self.every
 
+    def stats(self) -> dict:
+        """What the structure did (written by ``finalize`` as structure_stats.json beside the
+        XDMF file, also from a remote Solid process; the summary adds it as ``structure``)."""
+        s = self.solver
+        its = int(getattr(s, "newton_its_total", 0))
+        return {"kinematics": s.cfg.kinematics, "scheme": s.cfg.scheme, "dofs": int(s.ndofs),
+                "advances": self.advances,
+                "newton_iterations_total": its if s.cfg.kinematics == "nonlinear" else None,
+                "newton_iterations_per_advance": (its / self.advances if self.advances and
+                                                  s.cfg.kinematics == "nonlinear" else None)}
+
     def finalize(self):
         try:
             self.write(force=True)
+            if self.path is not None and self.solver.comm.rank == 0:
+                import json
+                (Path(self.path).parent / STRUCTURE_STATS).write_text(json.dumps(self.stats(), indent=2))
         finally:
             self.solver.finalize()
 
@@ -411,6 +430,7 @@ def run_fluid_side(wf: Workflow, sections: dict, setup: SceneSetup, out: RunOutp
     (before any step). Faults during the run end it with ``status`` != "completed"."""
     from tqdm import tqdm
     from coupling.loads import LoadRecorder
+    Path(out.path(STRUCTURE_STATS)).unlink(missing_ok=True)   # none from an earlier run
     from coupling.mapping import NearestSurfaceMap
     from coupling.participants import FluidParticipant, check_interface
     from coupling.protocol import CouplingError
@@ -609,6 +629,12 @@ def run_fluid_side(wf: Workflow, sections: dict, setup: SceneSetup, out: RunOutp
         "scene_info": setup.info,
         "warnings": list(solver.warnings),
     }
+    stats = out.path(STRUCTURE_STATS)
+    if uses_solid and Path(stats).is_file():
+        try:
+            summary["structure"] = json.loads(Path(stats).read_text())
+        except (OSError, ValueError) as e:
+            summary["warnings"].append(f"{STRUCTURE_STATS}: {e}")
     out.write_summary(summary)
     return summary
 
