@@ -208,6 +208,8 @@ class SPHSolver:
 
     def _remove_escaped(self):
         lo, hi = self.domain
+        if sph.escaped(self.x, self.kind, lo, hi) == 0:
+            return
         out = (self.kind == FLUID) & (np.any(self.x < lo, axis=1) | np.any(self.x > hi, axis=1)
                                       | ~np.all(np.isfinite(self.x), axis=1))
         k = int(out.sum())
@@ -281,11 +283,10 @@ class SPHSolver:
 
     # --- the step -------------------------------------------------------------------------------
     def _update_wall_pressure(self):
-        acc_w = (self.v - self.v_prev) / self.dt
         if not hasattr(self, "_wet") or self._wet.shape[0] != self.x.shape[0]:
             self._wet = np.zeros(self.x.shape[0])
-        sph.wall_pressure(self.x, self.p, self.kind, acc_w, self.start, self.nbr, self.W,
-                          self.g, self.cfg.rho0, self.p, self._wet)
+        sph.wall_pressure(self.x, self.p, self.kind, self.v, self.v_prev, self.dt, self.start,
+                          self.nbr, self.W, self.g, self.cfg.rho0, self.p, self._wet)
 
     def _work(self, name, shape, dtype=float):
         """A reusable work array of ``shape`` (contents undefined)."""
@@ -476,7 +477,7 @@ class SPHSolver:
 
     def _check_health(self):
         vmax, arg = sph.max_speed(self.v, self.kind)
-        bad = not math.isfinite(vmax) or not np.all(np.isfinite(self.p[self.kind == FLUID]))
+        bad = not math.isfinite(vmax) or not sph.fluid_pressure_finite(self.p, self.kind)
         limit = self.cfg.speed_limit_factor * self.cfg.expected_speed
         if bad or (limit > 0 and vmax > limit):
             where = self.x[arg] if arg >= 0 else None

@@ -43,8 +43,9 @@ from fluid.kernels import w_and_f
 
 
 @pjit
-def wall_pressure(x, p, kind, acc_w, start, nbr, W, g, rho0, out_p, out_wet):
-    """Adami wall pressure for every non-fluid particle; ``out_wet`` = sum_f W_wf."""
+def wall_pressure(x, p, kind, v, v_prev, dt, start, nbr, W, g, rho0, out_p, out_wet):
+    """Adami wall pressure for every non-fluid particle, with the wall's acceleration
+    a_w = (v - v_prev)/dt; ``out_wet`` = sum_f W_wf."""
     n, dim = x.shape
     for i in prange(n):
         if kind[i] == 0:
@@ -53,7 +54,7 @@ def wall_pressure(x, p, kind, acc_w, start, nbr, W, g, rho0, out_p, out_wet):
         den = 0.0
         ga = np.empty(dim)
         for d in range(dim):
-            ga[d] = g[d] - acc_w[i, d]
+            ga[d] = g[d] - (v[i, d] - v_prev[i, d]) / dt
         for k in range(start[i], start[i + 1]):
             j = nbr[k]
             if kind[j] != 0:
@@ -493,6 +494,29 @@ def max_speed(v, kind):
             if s != s:
                 break
     return math.sqrt(m), arg
+
+
+@njit
+def escaped(x, kind, lo, hi):
+    """Number of fluid particles outside [lo, hi] (or at a non-finite position)."""
+    n, dim = x.shape
+    k = 0
+    for i in range(n):
+        if kind[i] != 0:
+            continue
+        for d in range(dim):
+            if not (lo[d] <= x[i, d] <= hi[d]):
+                k += 1
+                break
+    return k
+
+
+@njit
+def fluid_pressure_finite(p, kind):
+    for i in range(p.shape[0]):
+        if kind[i] == 0 and not math.isfinite(p[i]):
+            return False
+    return True
 
 
 @njit
