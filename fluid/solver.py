@@ -278,8 +278,8 @@ class SPHSolver:
             setattr(self, k, a.copy())
         self.t, self.step_count, self.dt, self.removed = s.t, s.step, s.dt, s.removed
         self._bidx.clear()
-        self._refresh_neighbours()
-        self._update_wall_pressure()
+        # the pair lists are rebuilt (and the wall pressure recomputed) at the start of the next
+        # step, the only place that reads them; p already holds the saved wall pressures
 
     # --- the step -------------------------------------------------------------------------------
     def _update_wall_pressure(self):
