@@ -16,8 +16,10 @@ class PPEConfig:
     # break: ICC 24 ms vs AMG 26 ms at 6.9k unknowns; 1.73 s (188 it) vs 0.43 s (9 it) at 123k)
     pc: Literal["auto", "icc", "jacobi", "sor", "hypre", "gamg", "none"] = "auto"
     auto_threshold: int = 15000
-    rtol: float = 1e-5     # relative to |b|. 1e-7 took 1.3-1.5x the iterations for the same
-    #   hydrostatic, Martin & Moyce and sabo numbers (within 0.1 %); 1e-5 once let the seed-size
+    rtol: float = 1e-4     # relative to |b|. Measured against 1e-5 (and 1e-5 against 1e-7): the
+    #   hydrostatic, Martin & Moyce, sabo 3 s and elastic-gate numbers agree within 0.5 %, with
+    #   25 % fewer iterations per step each time; on a dumped seed-size PPE the pressure differs
+    #   from a 1e-8 solve by 8.5e-5 of its maximum (1e-3: 0.5 %). 1e-5 once let the seed-size
     #   column diverge at 0.11 s, but only with the old "corrected" divergence (regression test)
     atol: float = 1e-9
     max_it: int = 500

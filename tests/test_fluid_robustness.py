@@ -208,7 +208,7 @@ def test_force_meter_is_not_lost_on_a_step_that_removes_a_particle():
 
 def test_seed_size_column_holds_with_the_default_ppe_tolerance(tmp_path):
     """The seed-size dam break (7,800 particles, dt = 1e-3) through t = 0.13 s with the
-    default PPE settings (rtol 1e-5, difference divergence); with rtol = 1e-5 and the
+    default PPE settings (rtol 1e-4, difference divergence); with rtol = 1e-5 and the
     kernel-corrected divergence (the default until then) it was measured to diverge at
     t = 0.111 s."""
     from workflows import dam_break
