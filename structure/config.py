@@ -13,7 +13,8 @@ In a scene TOML file this is the ``[structure]`` table::
     rayleigh_alpha = 0.0   # C = rayleigh_alpha M + rayleigh_beta K
     rayleigh_beta = 0.0
     gravity = [0.0, 0.0]   # body force per unit mass [m/s^2], 2 or 3 components
-    solver = "auto"     # "direct" (MUMPS LU) | "cg-amg" (CG + GAMG) | "auto": direct in 2-D, cg-amg in 3-D
+    solver = "auto"     # "direct" (LU) | "cg-amg" (CG + GAMG) | "auto": direct in 2-D, cg-amg in 3-D
+    lu = "auto"         # direct solver's LU: "petsc" (one process) | "mumps" | "auto": petsc in one process, else mumps
     petsc_prefix = "structure_"
     kinematics = "linear"  # "linear" (small strain) | "nonlinear" (St Venant-Kirchhoff, total Lagrangian)
     newton_rtol = 1.0e-8   # nonlinear: Newton stops at |R| <= newton_rtol |R_0| (or a tiny increment)
@@ -46,6 +47,7 @@ class StructureConfig:
     rayleigh_beta: float = 0.0
     gravity: tuple[float, ...] = (0.0, 0.0)
     solver: Literal["auto", "direct", "cg-amg"] = "auto"
+    lu: Literal["auto", "petsc", "mumps"] = "auto"
     petsc_prefix: str = "structure_"
     kinematics: Literal["linear", "nonlinear"] = "linear"
     newton_rtol: float = 1.0e-8
@@ -84,6 +86,8 @@ class StructureConfig:
             bad("gravity", "expected 2 or 3 finite numbers [m/s^2]")
         if self.solver not in ("auto", "direct", "cg-amg"):
             bad("solver", "allowed values: 'auto', 'direct', 'cg-amg'")
+        if self.lu not in ("auto", "petsc", "mumps"):
+            bad("lu", "allowed values: 'auto', 'petsc', 'mumps'")
         if not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*_", self.petsc_prefix):
             bad("petsc_prefix", "a PETSc options prefix: letters, digits, '_', ending in '_'")
         if self.kinematics not in ("linear", "nonlinear"):

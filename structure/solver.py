@@ -28,8 +28,8 @@ Substituting gives one linear system per step for u_{n+1},
 
     A u_{n+1} = b,   A = (1-alpha_m) c0 M + (1-alpha_f) g0 C + (1-alpha_f) K,
 
-with A assembled and factorised ONCE (MUMPS LU, or CG + GAMG for large 3-D meshes), and b made
-from matrix-vector products with M and K (assembled once) plus the load vector: no form is
+with A assembled and factorised ONCE (LU: PETSc's own in one process, MUMPS across processes;
+or CG + GAMG for large 3-D meshes), and b made from matrix-vector products with M and K (assembled once) plus the load vector: no form is
 assembled in the time loop.
 
 Loads. ``write_force(F)`` takes nodal forces on the interface nodes (what a conservative
@@ -128,6 +128,12 @@ class ElasticSolver:
                 raise ConfigError(f"structure.gravity = {list(cfg.gravity)}: {len(g)} components "
                                   f"for a {self.gdim}-D mesh")
         self.solver_kind = cfg.solver if cfg.solver != "auto" else ("direct" if self.gdim == 2 else "cg-amg")
+        # LU: PETSc's own in one process (measured on the gate's 2,322 dofs: a linear step
+        # 0.33 ms against MUMPS's 0.85 ms, the same numbers), MUMPS across processes
+        self._lu = cfg.lu if cfg.lu != "auto" else ("petsc" if comm.size == 1 else "mumps")
+        if self._lu == "petsc" and comm.size > 1:
+            raise ConfigError("structure.lu = 'petsc' runs in one process only; use 'mumps' or 'auto' "
+                              f"with {comm.size} structure ranks")
         fdim = self.tdim - 1
         ft = md.facet_tags
         clamped_facets = ft.indices[np.isin(ft.values, md.facet_tag_values(CLAMPED))]
@@ -284,7 +290,7 @@ class ElasticSolver:
         opts = PETSc.Options()
         opts.prefixPush(prefix)
         if kind == "direct":
-            settings = {"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "mumps"}
+            settings = {"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": self._lu}
         elif mass:
             settings = {"ksp_type": "cg", "pc_type": "jacobi", "ksp_rtol": 1e-12}
         else:
