@@ -7,8 +7,9 @@ all particles. A counting sort gives ``cell_start`` (the first sorted slot of ea
 
 The result is a CSR list: ``start[i]:start[i+1]`` indexes ``nbr`` (j, sorted ascending), and
 the cached pair data ``W`` (kernel) and ``F`` ((dW/dr)/r), so that the SPH sweeps of one step
-read each pair's data once instead of re-evaluating the kernel. Two parallel passes (count, then
-fill); each row is insertion-sorted so the PPE matrix gets sorted column indices.
+read each pair's data once instead of re-evaluating the kernel. Two parallel passes: the search
+writes each row's indices into a fixed-width slab (insertion-sorted, so the PPE matrix gets
+sorted column indices), then the rows are packed into CSR with their kernel values.
 
 Particles are periodically *reordered* by cell (see ``cell_order``) so that neighbours are
 near in memory: the sweeps then read contiguous rows of cells.
@@ -92,10 +93,10 @@ def cell_order(x, cell):
 
 
 @pjit
-def _sweep(x, h, a, kind, ncell, cid, cell_start, order, fill, start, count, nbr, W, F):
-    """One pass over the 3^d cells around each particle. ``fill = False``: count the
-    neighbours of each particle into ``count``. ``fill = True``: write them from ``start[i]``
-    on (j ascending, by insertion) with their kernel values W and F."""
+def _search(x, h, kind_unused, ncell, cid, cell_start, order, cap, count, slab):
+    """Pass 1: the neighbours j of each particle i (r_ij < 2h, j != i) from the 3^d cells
+    around its cell, written ascending (by insertion) into ``slab[i, :cap]``; ``count[i]`` is
+    their number, also when it exceeds ``cap`` (then the caller grows ``cap`` and repeats)."""
     n, dim = x.shape
     r2max = 4.0 * h * h
     for i in prange(n):
@@ -103,7 +104,7 @@ def _sweep(x, h, a, kind, ncell, cid, cell_start, order, fill, start, count, nbr
         cx = c % ncell[0]
         cy = (c // ncell[0]) % ncell[1] if dim > 1 else 0
         cz = c // (ncell[0] * ncell[1]) if dim > 2 else 0
-        m = start[i] if fill else 0
+        m = 0
         for dz in range(-1, 2) if dim > 2 else range(0, 1):
             kz = cz + dz
             if kz < 0 or (dim > 2 and kz >= ncell[2]):
@@ -126,21 +127,32 @@ def _sweep(x, h, a, kind, ncell, cid, cell_start, order, fill, start, count, nbr
                         r2 += t * t
                     if r2 >= r2max:
                         continue
-                    if fill:
-                        w, f = w_and_f(kind, math.sqrt(r2), h, a)
-                        # insertion sort by j keeps every row ascending
-                        k = m
-                        while k > start[i] and nbr[k - 1] > j:
-                            nbr[k] = nbr[k - 1]
-                            W[k] = W[k - 1]
-                            F[k] = F[k - 1]
+                    if m < cap:
+                        k = m                       # insertion keeps the row ascending
+                        while k > 0 and slab[i, k - 1] > j:
+                            slab[i, k] = slab[i, k - 1]
                             k -= 1
-                        nbr[k] = j
-                        W[k] = w
-                        F[k] = f
+                        slab[i, k] = j
                     m += 1
-        if not fill:
-            count[i] = m
+        count[i] = m
+
+
+@pjit
+def _compact(x, h, a, kind, slab, start, nbr, W, F):
+    """Pass 2: the CSR rows from the slab, with the kernel W and F = (dW/dr)/r of each pair."""
+    n, dim = x.shape
+    for i in prange(n):
+        s0 = start[i]
+        for k in range(start[i + 1] - s0):
+            j = slab[i, k]
+            r2 = 0.0
+            for d in range(dim):
+                t = x[i, d] - x[j, d]
+                r2 += t * t
+            w, f = w_and_f(kind, math.sqrt(r2), h, a)
+            nbr[s0 + k] = j
+            W[s0 + k] = w
+            F[s0 + k] = f
 
 
 def build(x, h, kernel_kind, alpha_value, out=None):
@@ -148,27 +160,39 @@ def build(x, h, kernel_kind, alpha_value, out=None):
 
     Returns ``(start, nbr, W, F)``: CSR row pointers (n+1,), neighbour indices (int32, each row
     ascending), kernel values and F = (dW/dr)/r per pair. ``out`` (a dict) lets the caller reuse
-    the pair arrays between steps: they grow when needed and are never shrunk.
+    the arrays between steps: they grow when needed and are never shrunk. One search pass
+    writes each row's indices into a slab of ``cap`` columns (cap: the largest count seen so
+    far plus a margin; a row that overflows grows it and repeats the pass), a second pass packs
+    them into CSR with their kernel values (the search's distance tests are not repeated).
     """
     n = x.shape[0]
     cell = 2.0 * h
     lo, ncell, cid, cell_start, order = cell_sort(x, cell)
-    count = np.empty(n, np.int64)
-    start = np.zeros(n + 1, np.int64)
     if out is None:
         out = {}
-    if out.get("nbr") is None:
-        out["nbr"], out["W"], out["F"] = np.empty(16, np.int32), np.empty(16), np.empty(16)
-    _sweep(x, h, alpha_value, kernel_kind, ncell, cid, cell_start, order, False, start, count,
-           out["nbr"], out["W"], out["F"])
+    count = np.empty(n, np.int64)
+    start = np.zeros(n + 1, np.int64)
+    cap = out.get("cap", 32 if x.shape[1] == 2 else 96)
+    while True:
+        slab = out.get("slab")
+        if slab is None or slab.shape[0] < n or slab.shape[1] != cap:
+            slab = np.empty((max(n, 16), cap), np.int32)
+            out["slab"] = slab
+        _search(x, h, kernel_kind, ncell, cid, cell_start, order, cap, count, slab)
+        most = int(count.max()) if n else 0
+        if most <= cap:
+            break
+        cap = most + 8
+        out["cap"] = cap
+        out["slab"] = None
+    out["cap"] = cap
     np.cumsum(count, out=start[1:])
     npair = int(start[-1])
-    if out["nbr"].shape[0] < npair:
-        cap = int(npair * 1.25) + 16
-        out["nbr"] = np.empty(cap, np.int32)
-        out["W"] = np.empty(cap)
-        out["F"] = np.empty(cap)
+    if out.get("nbr") is None or out["nbr"].shape[0] < npair:
+        size = int(npair * 1.25) + 16
+        out["nbr"] = np.empty(size, np.int32)
+        out["W"] = np.empty(size)
+        out["F"] = np.empty(size)
     nbr, W, F = out["nbr"], out["W"], out["F"]
-    _sweep(x, h, alpha_value, kernel_kind, ncell, cid, cell_start, order, True, start, count,
-           nbr, W, F)
+    _compact(x, h, alpha_value, kernel_kind, slab, start, nbr, W, F)
     return start, nbr[:npair], W[:npair], F[:npair]
