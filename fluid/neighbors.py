@@ -189,7 +189,7 @@ def build(x, h, kernel_kind, alpha_value, out=None):
     np.cumsum(count, out=start[1:])
     npair = int(start[-1])
     if out.get("nbr") is None or out["nbr"].shape[0] < npair:
-        size = int(npair * 1.25) + 16
+        size = int(npair * 1.1) + 16             # grows rarely: the pair count drifts slowly
         out["nbr"] = np.empty(size, np.int32)
         out["W"] = np.empty(size)
         out["F"] = np.empty(size)
