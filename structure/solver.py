@@ -507,26 +507,15 @@ class ElasticSolver:
         return out
 
     # -- time stepping --------------------------------------------------------------------------
-    def advance(self, dt: float | None = None) -> None:
-        """One step t_n -> t_{n+1} = t_n + dt with the held loads."""
-        if dt is not None and abs(dt - self.dt) > 1e-9 * self.dt:
-            self._set_dt(dt)                        # refactorises: avoid changing dt often
-        # (a dt equal but for rounding, e.g. a difference of accumulated times, keeps the factors)
-        if self.nonlinear:
-            self._advance_nonlinear()
-            return
-        dt = self.dt
-        af = self.alpha_f
-        u, v, a = self.uh.vector, self.v_n.vector, self.a_n.vector
-        b, tmp = self._b, self._tmp
-        aR, bR = self.cfg.rayleigh_alpha, self.cfg.rayleigh_beta
-        damped = aR != 0.0 or bR != 0.0
-
-        # loads at t_{n+1} and at t_{n+1-alpha_f}
+    def _step_rhs(self, b: PETSc.Vec) -> PETSc.Vec:
+        """The part of the step's right side both paths share, b = F_{n+1-af} + f_g + M rhs_M
+        + aR M rhs_C, with the loads at t_{n+1} (returned, F_{n+1}) and t_n; rhs_C is left in
+        ``_tmp2`` when damped (the K part differs between the paths)."""
+        u, v, a, tmp = self.uh.vector, self.v_n.vector, self.a_n.vector, self._tmp
+        af, aR = self.alpha_f, self.cfg.rayleigh_alpha
         if self._traction is not None:
-            self._update_traction(self.t + dt)
+            self._update_traction(self.t + self.dt)
         F1 = self._interface_load(self._F_np1)
-        # b = F_{n+1-af} + M rhs_M + C rhs_C - af K u_n
         F1.copy(b)
         if af != 0.0:
             b.scale(1.0 - af)
@@ -536,12 +525,29 @@ class ElasticSolver:
         rM0, rM1, rM2 = self._rM
         tmp.set(0.0)
         tmp.maxpy([rM0, rM1, rM2], [u, v, a])
-        if damped:
+        if aR != 0.0 or self.cfg.rayleigh_beta != 0.0:
             rC0, rC1, rC2 = self._rC
             self._tmp2.set(0.0)
             self._tmp2.maxpy([rC0, rC1, rC2], [u, v, a])
             tmp.axpy(aR, self._tmp2)                # C = aR M + bR K
         self.M.multAdd(tmp, b, b)
+        return F1
+
+    def advance(self, dt: float | None = None) -> None:
+        """One step t_n -> t_{n+1} = t_n + dt with the held loads."""
+        if dt is not None and abs(dt - self.dt) > 1e-9 * self.dt:
+            self._set_dt(dt)                        # refactorises: avoid changing dt often
+        # (a dt equal but for rounding, e.g. a difference of accumulated times, keeps the factors)
+        if self.nonlinear:
+            self._advance_nonlinear()
+            return
+        af = self.alpha_f
+        u, b = self.uh.vector, self._b
+        bR = self.cfg.rayleigh_beta
+        damped = self.cfg.rayleigh_alpha != 0.0 or bR != 0.0
+
+        # b = F_{n+1-af} + M rhs_M + C rhs_C - af K u_n
+        F1 = self._step_rhs(b)
         if af != 0.0 or damped:
             self._tmp2.scale(bR) if damped else self._tmp2.set(0.0)
             self._tmp2.axpy(-af, u)
@@ -664,30 +670,12 @@ class ElasticSolver:
         """One step of the generalized-alpha / Newmark scheme with f_int(u) by Newton."""
         dt = self.dt
         af = self.alpha_f
-        u, v, a = self.uh.vector, self.v_n.vector, self.a_n.vector
-        b, tmp, tmp2 = self._bnl, self._tmp, self._tmp2
-        aR, bR = self.cfg.rayleigh_alpha, self.cfg.rayleigh_beta
-        damped = aR != 0.0 or bR != 0.0
+        u, v = self.uh.vector, self.v_n.vector
+        b, tmp2 = self._bnl, self._tmp2
+        bR = self.cfg.rayleigh_beta
 
-        if self._traction is not None:
-            self._update_traction(self.t + dt)
-        F1 = self._interface_load(self._F_np1)
         # b = F_{n+1-af} + f_g + M rhs_M + C rhs_C  (R(x) = D x + f_int((1-af) x + af u_n) - b)
-        F1.copy(b)
-        if af != 0.0:
-            b.scale(1.0 - af)
-            b.axpy(af, self._F_n)
-        if self.f_gravity is not None:
-            b.axpy(1.0, self.f_gravity)
-        rM0, rM1, rM2 = self._rM
-        tmp.set(0.0)
-        tmp.maxpy([rM0, rM1, rM2], [u, v, a])
-        if damped:
-            rC0, rC1, rC2 = self._rC
-            tmp2.set(0.0)
-            tmp2.maxpy([rC0, rC1, rC2], [u, v, a])
-            tmp.axpy(aR, tmp2)                      # C = aR M + bR K
-        self.M.multAdd(tmp, b, b)
+        F1 = self._step_rhs(b)
         if bR != 0.0:
             tmp2.scale(bR)
             self.K.multAdd(tmp2, b, b)
