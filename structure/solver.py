@@ -29,8 +29,8 @@ Substituting gives one linear system per step for u_{n+1},
     A u_{n+1} = b,   A = (1-alpha_m) c0 M + (1-alpha_f) g0 C + (1-alpha_f) K,
 
 with A assembled and factorised ONCE (LU: PETSc's own in one process, MUMPS across processes;
-or CG + GAMG for large 3-D meshes), and b made from matrix-vector products with M and K (assembled once) plus the load vector: no form is
-assembled in the time loop.
+or CG + GAMG for large 3-D meshes), and b made from matrix-vector products with M and K
+(assembled once) plus the load vector: no form is assembled in the time loop.
 
 Loads. ``write_force(F)`` takes nodal forces on the interface nodes (what a conservative
 mapping of the fluid forces gives; N, per unit width in 2-D), summed straight into the load
@@ -623,9 +623,10 @@ class ElasticSolver:
         """Newton on R(x) = 0, x updated in place: (converged, iterations, |R|, |R_0|).
         Converged: |R| <= newton_rtol max(|R_0|, scale), or the last increment
         |du| <= 1e-10 |x|, or (round-off floor) an iteration with a fresh Jacobian that did
-        not halve |R| <= 1e-5 max(|R_0|, scale). ``scale`` is the size of the terms that cancel in R (in a dynamic
-        step |b|, the inertia and loads): a step that starts near its solution has a tiny
-        |R_0| and round-off in R of ~1e-16 scale, so |R_0| alone can be out of reach.
+        not halve |R| <= 1e-5 max(|R_0|, scale). ``scale`` is the size of the terms that
+        cancel in R (in a dynamic step |b|, the inertia and loads): a step that starts near its
+        solution has a tiny |R_0| and round-off in R of ~1e-16 scale, so |R_0| alone can be
+        out of reach.
 
         ``newton = "full"``: the Jacobian at every iterate. ``"modified"``: the Jacobian held in
         ``ksp`` (``have_J``: already factorised for this x_0) is kept while each iteration
