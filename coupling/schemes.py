@@ -20,7 +20,8 @@ Aitken needs 3.0 iterations per window against 4.0, constant relaxation 3.1 agai
 (tests/test_coupling_schemes.py); on the SPH elastic gate the "structure" velocity let a
 period-2 force oscillation (0 and 100 N/m on alternate steps) grow until the fluid diverged at
 t = 0.096 s (nonlinear gate, dt = 2e-4), where "displacement" runs to 0.4 s; at dt = 1e-4 the
-oscillation returns also with "displacement" (the fluid's answer to a wall velocity change grows as 1/dt).
+oscillation returns also with "displacement" (the fluid's answer to a change of the wall's
+velocity grows as 1/dt).
 
 Diagnostics per window (:class:`StepReport`): iterations, residual (relative L2 of the
 displacement update), relaxation factor, the work done by the fluid on the structure at the
