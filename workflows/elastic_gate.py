@@ -39,8 +39,10 @@ wetted face), ``probes.csv`` (gauges on the wetted face: ``scene.gauge_heights``
 Status (measured, see README): with the default St Venant-Kirchhoff gate
 (``structure.kinematics = "nonlinear"``) the run reaches 0.4 s (71 ms/step, 5.1 sub-iterations);
 the free end peaks at ux = 38.9-40.1 mm, uy = +10-11 mm at t = 0.12-0.14 s (a flat maximum:
-round-off-level changes move it within that range). Not converged in dt: 36.4 mm at dt = 4e-4,
-and at dt = 1e-4 the step-to-step force oscillation returns (diverged at 0.080 s). The linear gate also runs to
+round-off-level changes move it within that range). Not converged in dt: 36.4 mm at dt = 4e-4
+(and with generalized-alpha, rho_inf = 0, at 2e-4), 38.2 mm at 1e-4 with generalized-alpha,
+rho_inf = 0, after which that gate does not swing back; Newmark at 1e-4 diverges at 0.080 s
+(the step-to-step force oscillation returns). The linear gate also runs to
 0.4 s but overshoots (54.8 mm) and its tip moves down. Both needed the displacement-consistent
 wall velocity (``coupling.wall_velocity``): with the structure's Newmark velocity the force on
 the gate alternated step by step until the fluid diverged (0.096 s nonlinear, 0.233 s linear).
