@@ -4,9 +4,15 @@
 
 Cases (``structure_bench.csv``: case, ranks, dofs, ms_per_step):
 
-* ``gate_p2``: the Antoci gate (0.079 m x 0.005 m, size 1.25 mm, P2, ~2.3k dofs), MUMPS LU
-  factorised once; one step = write_force + advance + read_displacement, i.e. what a coupled
+* ``gate_p2``: the Antoci gate (0.079 m x 0.005 m, size 1.25 mm, P2, ~2.3k dofs), LU
+  factorised once (PETSc's LU in one process, MUMPS on 2 ranks; ``gate_p2_mumps``: MUMPS in
+  one process); one step = write_force + advance + read_displacement, i.e. what a coupled
   step costs. Serial, and on 2 ranks (``mpirun -n 2 python -m structure.bench --ranks-child``).
+* ``gate_p2_nonlinear`` / ``gate_p2_nonlinear_full``: the same gate, St Venant-Kirchhoff with
+  modified / full Newton, under a suddenly applied hydrostatic-like load of 75 N/m (the gate's
+  water load), i.e. large rotations; each step a new one (a repeated implicit sub-iteration
+  reuses the factorised Jacobian and costs less); ``..._x5``: each step repeated 5 times from
+  its saved state (an implicit window of 5 sub-iterations), ms per advance.
 * ``plate3d_p2_cg-amg``: a 3-D plate (~100k dofs, P2 tetrahedra), CG + GAMG; a few steps only
   and skipped past ``time_budget_s`` (a benchmark, not a test).
 
@@ -27,26 +33,38 @@ from pathlib import Path
 import numpy as np
 
 
-def _time_case(case: str, mesh_file: Path, steps: int, solver: str, comm) -> dict:
+def _time_case(case: str, mesh_file: Path, steps: int, solver: str, comm, load: float = 1.0,
+               repeat: int = 1, **cfg_kw) -> dict:
     from structure.config import StructureConfig
     from structure.solver import ElasticSolver
-    cfg = StructureConfig(E=12e6, nu=0.4, rho=1100.0, plane="auto", degree=2, solver=solver)
+    cfg = StructureConfig(E=12e6, nu=0.4, rho=1100.0, plane="auto", degree=2, solver=solver, **cfg_kw)
     t0 = time.perf_counter()
     s = ElasticSolver(cfg, mesh_file, dt=1e-4, comm=comm)
     setup = time.perf_counter() - t0
     nodes, _ = s.interface()
     F = np.zeros_like(nodes)
-    F[:, 0] = 1.0 / len(nodes)                 # 1 N/m in +x spread over the interface nodes
+    if load == 1.0:
+        F[:, 0] = 1.0 / len(nodes)             # 1 N/m in +x spread over the interface nodes
+    else:                                      # hydrostatic-like: rho g (0.14 - y), total ``load``
+        w = np.clip(0.14 - nodes[:, 1], 0.0, None)
+        F[:, 0] = load * w / w.sum()
     for _ in range(2):                         # warm-up
         s.write_force(F); s.advance(); s.read_displacement()
     comm.barrier()
     t0 = time.perf_counter()
     for k in range(steps):
+        if repeat > 1:                         # an implicit window: the step repeated from its state
+            st = s.save_state()
+            for j in range(repeat - 1):
+                s.write_force(F * (1.0 + 1e-3 * k + 1e-4 * j))
+                s.advance()
+                s.read_displacement()
+                s.load_state(st)
         s.write_force(F * (1.0 + 1e-3 * k))
         s.advance()
         s.read_displacement()
     comm.barrier()
-    ms = 1e3 * (time.perf_counter() - t0) / steps
+    ms = 1e3 * (time.perf_counter() - t0) / (steps * repeat)   # per advance
     ms = comm.allreduce(ms, op=__import__("mpi4py").MPI.MAX)
     return {"case": case, "ranks": comm.size, "dofs": s.ndofs, "ms_per_step": ms, "setup_s": setup}
 
@@ -67,7 +85,16 @@ def run_bench(out_dir, include_3d: bool = True, mpi: bool = True, steps: int = 2
     out_dir.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
     meshes = _meshes(out_dir, include_3d)
-    rows = [_time_case("gate_p2", meshes["gate_p2"], steps, "direct", MPI.COMM_SELF)]
+    rows = [_time_case("gate_p2", meshes["gate_p2"], steps, "direct", MPI.COMM_SELF),
+            _time_case("gate_p2_mumps", meshes["gate_p2"], steps, "direct", MPI.COMM_SELF, lu="mumps"),
+            _time_case("gate_p2_nonlinear", meshes["gate_p2"], steps, "direct", MPI.COMM_SELF,
+                       load=75.0, kinematics="nonlinear", newton="modified"),
+            _time_case("gate_p2_nonlinear_full", meshes["gate_p2"], steps, "direct", MPI.COMM_SELF,
+                       load=75.0, kinematics="nonlinear", newton="full"),
+            _time_case("gate_p2_nonlinear_x5", meshes["gate_p2"], steps // 5, "direct", MPI.COMM_SELF,
+                       load=75.0, repeat=5, kinematics="nonlinear", newton="modified"),
+            _time_case("gate_p2_nonlinear_full_x5", meshes["gate_p2"], steps // 5, "direct",
+                       MPI.COMM_SELF, load=75.0, repeat=5, kinematics="nonlinear", newton="full")]
     if mpi and shutil.which("mpirun"):
         res = out_dir / "bench_child.json"
         env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")

@@ -128,8 +128,8 @@ class ElasticSolver:
                 raise ConfigError(f"structure.gravity = {list(cfg.gravity)}: {len(g)} components "
                                   f"for a {self.gdim}-D mesh")
         self.solver_kind = cfg.solver if cfg.solver != "auto" else ("direct" if self.gdim == 2 else "cg-amg")
-        # LU: PETSc's own in one process (measured on the gate's 2,322 dofs: a linear step
-        # 0.33 ms against MUMPS's 0.85 ms, the same numbers), MUMPS across processes
+        # LU: PETSc's own in one process (gate, 2,322 dofs: a linear step 0.33-0.92 ms against
+        # MUMPS's 0.69-1.09, python -m structure.bench; the same numbers), MUMPS across processes
         self._lu = cfg.lu if cfg.lu != "auto" else ("petsc" if comm.size == 1 else "mumps")
         if self._lu == "petsc" and comm.size > 1:
             raise ConfigError("structure.lu = 'petsc' runs in one process only; use 'mumps' or 'auto' "
