@@ -91,9 +91,9 @@ def run_bench(out_dir, include_3d: bool = True, mpi: bool = True, steps: int = 2
                        load=75.0, kinematics="nonlinear", newton="modified"),
             _time_case("gate_p2_nonlinear_full", meshes["gate_p2"], steps, "direct", MPI.COMM_SELF,
                        load=75.0, kinematics="nonlinear", newton="full"),
-            _time_case("gate_p2_nonlinear_x5", meshes["gate_p2"], steps // 5, "direct", MPI.COMM_SELF,
+            _time_case("gate_p2_nonlinear_x5", meshes["gate_p2"], max(1, steps // 5), "direct", MPI.COMM_SELF,
                        load=75.0, repeat=5, kinematics="nonlinear", newton="modified"),
-            _time_case("gate_p2_nonlinear_full_x5", meshes["gate_p2"], steps // 5, "direct",
+            _time_case("gate_p2_nonlinear_full_x5", meshes["gate_p2"], max(1, steps // 5), "direct",
                        MPI.COMM_SELF, load=75.0, repeat=5, kinematics="nonlinear", newton="full")]
     if mpi and shutil.which("mpirun"):
         res = out_dir / "bench_child.json"
