@@ -263,7 +263,6 @@ class WritingSolid:
         try:
             self.write(force=True)
             if self.path is not None and self.solver.comm.rank == 0:
-                import json
                 (Path(self.path).parent / STRUCTURE_STATS).write_text(json.dumps(self.stats(), indent=2))
         finally:
             self.solver.finalize()
