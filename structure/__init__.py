@@ -1,4 +1,5 @@
-"""The structure half: dolfinx linear elastodynamics on tagged gmsh meshes (never imports numba).
+"""The structure half: dolfinx elastodynamics (linear, or St Venant-Kirchhoff) on tagged gmsh
+meshes (never imports numba).
 
     from structure import ElasticSolver, StructureConfig
     s = ElasticSolver(StructureConfig(E=12e6, nu=0.4, rho=1100.0), "gate.msh", dt=1e-4)
