@@ -326,11 +326,11 @@ class SerialExplicit(Scheme):
     two_way = True
 
     def _iterate(self):
-        up, vp, th = self._wall(self.u, self.v)
         if self.cfg.wall_velocity == "displacement":   # the wall jumped here from last window's place
-            last = getattr(self, "_up_last", None)
-            vp = (up - (self._up_ref if last is None else last)) / self.window_dt
-            self._up_last = up
+            up, _, th = self._wall(self.u)
+            vp = (up - self.u_points) / self.window_dt
+        else:
+            up, vp, th = self._wall(self.u, self.v)
         self.force_points = self._fluid_window(up, up, vp, th, th)
         self.u_points = up
         F = self.mapping.conservative(self.force_points)
@@ -416,9 +416,11 @@ class SerialImplicit(Scheme):
                 self.solid.load_state(cp_solid)
                 self.u, self.force_nodes = u0, F0_nodes
             # solve, write, advance
-            up, vp, th = self._wall(ug, vg)
             if cfg.wall_velocity == "displacement":
+                up, _, th = self._wall(ug)
                 vp = (up - up0) / self.window_dt
+            else:
+                up, vp, th = self._wall(ug, vg)
             Fp = self._fluid_window(up0, up, vp, th0, th)
             F = self.mapping.conservative(Fp)
             u, v, work = self._solid_window(F)

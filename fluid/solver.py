@@ -349,7 +349,6 @@ class SPHSolver:
                                (cfg.smagorinsky * self.dx) ** 2, nu_t)
         else:
             nu_t.fill(0.0)
-        self.nu_t = nu_t
         sph.predictor(self.x, self.v, self.p, self.kind, self.start, self.nbr, self.W, self.F,
                       self.V, cfg.rho0, cfg.nu, nu_t, eta2, self.g, dt, self.w_dx, self.W0,
                       cfg.gradient == "corrected", self.gscale, vstar, divr, L, rho, gradC)

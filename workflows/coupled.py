@@ -252,7 +252,7 @@ class WritingSolid:
         """What the structure did (written by ``finalize`` as structure_stats.json beside the
         XDMF file, also from a remote Solid process; the summary adds it as ``structure``)."""
         s = self.solver
-        its = int(getattr(s, "newton_its_total", 0))
+        its = int(s.newton_its_total)
         return {"kinematics": s.cfg.kinematics, "scheme": s.cfg.scheme, "dofs": int(s.ndofs),
                 "advances": self.advances,
                 "newton_iterations_total": its if s.cfg.kinematics == "nonlinear" else None,
