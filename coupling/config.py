@@ -24,9 +24,12 @@ class CouplingConfig:
     scheme: Literal["none", "one-way", "serial-explicit", "serial-implicit"] = "serial-implicit"
     acceleration: Literal["none", "aitken", "constant", "iqn-ils"] = "aitken"
     initial_relaxation: float = 0.5       # omega_0 (Aitken's first omega; the constant omega)
+    aitken_carry: bool = True             # Aitken: a window starts from the last window's final omega
     max_iterations: int = 20              # sub-iterations per window (serial-implicit)
     convergence: float = 1e-4             # relative L2 of the displacement update
+    convergence_measure: Literal["increment", "value"] = "increment"   # relative to |u - u_n| or |u|
     time_windows_reused: int = 8          # IQN-ILS: windows whose secant pairs are reused
+    extrapolation_order: int = 1          # serial-implicit first guess: 0 u_n, 1 u_n + dt/dt_{n-1} (u_n - u_{n-1})
     on_no_convergence: Literal["stop", "continue"] = "stop"
     window: int = 1                       # fluid steps per coupling window
     subcycle: int = 1                     # structure steps per window
@@ -43,11 +46,17 @@ class CouplingConfig:
             raise ConfigError(f"coupling.initial_relaxation: {self.initial_relaxation} must be in (0, 1]")
         if self.max_iterations < 1:
             raise ConfigError(f"coupling.max_iterations: {self.max_iterations} must be >= 1")
+        if self.extrapolation_order not in (0, 1):
+            raise ConfigError(f"coupling.extrapolation_order: {self.extrapolation_order!r}; allowed "
+                              "values: 0 (the last accepted displacement), 1 (linear extrapolation)")
         if self.time_windows_reused < 0:
             raise ConfigError(f"coupling.time_windows_reused: {self.time_windows_reused} must be >= 0")
         if not (0.0 < self.convergence < 1.0):
             raise ConfigError(f"coupling.convergence: {self.convergence} must be in (0, 1) "
                               "(a relative tolerance)")
+        if self.convergence_measure not in ("increment", "value"):
+            raise ConfigError(f"coupling.convergence_measure: {self.convergence_measure!r}; allowed "
+                              "values: 'increment' (|r| / |u - u_n|), 'value' (|r| / |u|)")
         if self.wall_velocity not in ("displacement", "structure"):
             raise ConfigError(f"coupling.wall_velocity: {self.wall_velocity!r}; allowed values: "
                               "'displacement', 'structure'")

@@ -344,6 +344,22 @@ class SerialImplicit(Scheme):
     displacement, the solid answers; the guess is relaxed until the relative L2 change is below
     ``convergence`` or ``max_iterations`` is reached.
 
+    Convergence (``convergence_measure``): ``"increment"`` (default) |r| <= tol |u - u_n|, the
+    residual against the window's own move; ``"value"`` |r| <= tol |u| (preCICE's relative
+    measure). The fluid gets the wall velocity (u - u_n)/dt and an incompressible fluid answers
+    an error e in it with a pressure ~ rho L e/dt: against |u| an error tol |u| in the wall's
+    place gives a pressure error that grows as 1/dt^2. Measured on the elastic gate (dt = 2e-4,
+    t = 0.03-0.06 s): the step-to-step change of the gate force was 37 N/m rms (value, 1e-4;
+    the force dropped to 0 N/m on some steps), 3.3 N/m (increment, 1e-3; the one-way fluid's
+    own is 3.5) and 1.0 N/m (increment, 1e-4), on a 36 N/m mean force.
+
+    The first guess of a window is the last accepted displacement moved on by the last window's
+    increment (``extrapolation_order = 1``, preCICE's first-order extrapolation, scaled to the
+    window's dt; 0: the last accepted displacement), and Aitken's first omega is the last
+    window's final one (``aitken_carry``; Kuettler & Wall 2008). On the gate's first 0.05 s,
+    9.5 sub-iterations per window became 4.5 with the extrapolation and 3.7 with both (measured
+    with the value measure at 1e-4; over the whole 0.4 s, 5.1 became 2.3).
+
     Accelerations, on the fixed point u = H(x) (x the displacement guess, H one fluid + solid
     solve, r = H(x) - x):
 
@@ -371,6 +387,8 @@ class SerialImplicit(Scheme):
         super().__init__(*a, **kw)
         self.iteration_log: list[list[float]] = []   # residuals per window
         self._iqn_history: list[tuple[list, list]] = []   # (V columns, W columns) per window
+        self._du_last, self._dt_last = None, None     # the last window's increment (extrapolation)
+        self._omega_last = None                       # the last window's final Aitken omega
 
     def _iqn_update(self, r, u, V_new, W_new):
         """x_{k+1} = H(x_k) + W alpha, alpha = argmin |V alpha + r| (None: no pairs yet)."""
@@ -403,6 +421,10 @@ class SerialImplicit(Scheme):
         ug, vg = self.u.copy(), self.v.copy()    # guess: the last accepted values
         if cfg.acceleration == "iqn-ils":        # ... moved on at their velocity (consistent
             ug = ug + self.window_dt * vg        # with vg(ug) below: vg = v0 here)
+        elif cfg.extrapolation_order == 1 and self._du_last is not None:
+            # ... moved on by the last window's increment (preCICE's first-order extrapolation,
+            # on displacements alone: Newmark's v carries a period-2 mode), scaled to this dt
+            ug = ug + (self.window_dt / self._dt_last) * self._du_last
         r_old, omega = None, cfg.initial_relaxation
         u_old = None
         V_new, W_new = [], []
@@ -425,8 +447,15 @@ class SerialImplicit(Scheme):
             F = self.mapping.conservative(Fp)
             u, v, work = self._solid_window(F)
             r = u - ug
-            nu, nr = _norm(u), _norm(r)
-            res = 0.0 if nr == 0.0 else (nr / nu if nu > 0.0 else math.inf)
+            nr = _norm(r)
+            if cfg.convergence_measure == "increment":
+                # against the window's move: the fluid sees the wall's velocity (u - u_n)/dt,
+                # and its pressure answers an error in that velocity as 1/dt
+                nu = max(_norm(u - u0), 1e-6 * _norm(u))
+                res = 0.0 if nr == 0.0 else (nr / nu if nu > 0.0 else 1.0)
+            else:
+                nu = _norm(u)
+                res = 0.0 if nr == 0.0 else (nr / nu if nu > 0.0 else math.inf)
             log.append(res)
             if res <= cfg.convergence or not math.isfinite(res):
                 break
@@ -452,6 +481,9 @@ class SerialImplicit(Scheme):
                 omega = 1.0
             elif cfg.acceleration == "constant" or r_old is None:
                 omega = cfg.initial_relaxation
+                wl = self._omega_last
+                if cfg.aitken_carry and cfg.acceleration == "aitken" and wl is not None and wl > 0.0:
+                    omega = min(wl, 1.0)   # the last window's final omega (Kuettler & Wall 2008)
             else:  # Aitken on the displacement residual
                 dr = r - r_old
                 den = float(np.sum(dr * dr))
@@ -469,6 +501,9 @@ class SerialImplicit(Scheme):
             if V_new:
                 self._iqn_history.append((V_new, W_new))
             del self._iqn_history[:-cfg.time_windows_reused]
+        self._du_last, self._dt_last = u - u0, self.window_dt
+        if math.isfinite(omega) and k > 1:
+            self._omega_last = omega
         self.u, self.v, self.force_nodes = u, v, F
         self.force_points, self.u_points = Fp, up
         if not conv:

@@ -21,6 +21,8 @@ In a scene TOML file this is the ``[structure]`` table::
     newton_max_it = 20     # nonlinear: Newton iterations per step before giving up (StructureDivergence)
     newton = "modified"    # nonlinear: "modified" (the Jacobian of the step's predictor, refreshed
                            # when an iteration reduces |R| by less than 4x) | "full" (every iteration)
+    newton_warm_start = true  # nonlinear: a step repeated from the same state (implicit coupling's
+                           # sub-iterations) starts Newton from its last solution, not the predictor
 
 Read it with ``workflows.config.from_dict(StructureConfig, table, "structure")``.
 """
@@ -53,6 +55,7 @@ class StructureConfig:
     newton_rtol: float = 1.0e-8
     newton_max_it: int = 20
     newton: Literal["modified", "full"] = "modified"
+    newton_warm_start: bool = True
 
     def __post_init__(self):
         def bad(key, why):

@@ -66,7 +66,11 @@ at |R| <= newton_rtol max(|R_0|, |b|) or |du| <= 1e-10 |u|; newton_max_it iterat
 that raise StructureDivergence (the state is left at t_n). ``newton = "modified"`` (default)
 keeps the Jacobian of the step's predictor while each iteration cuts |R| 4x, and reuses its
 factorisation when the same step is repeated (implicit coupling); ``"full"`` re-assembles it at
-every iteration. The forms of f_int, K_T and psi are built once, on a
+every iteration. A repeated step (the same dt, u_n, v_n: an implicit sub-iteration after
+load_state) starts from its last solution instead of the predictor (``newton_warm_start``,
+default on): the loads change little between sub-iterations, so Newton needs fewer iterations;
+the answer then depends on the previous sub-iteration within the Newton tolerance (off: a repeat
+is bit-identical to the first solve). The forms of f_int, K_T and psi are built once, on a
 Function holding the iterate.
 Loads: nodal forces (``write_force``) enter R as they are (the fluid computes them on the
 current surface); a traction (``set_traction``) is a dead load per unit reference area.
@@ -262,6 +266,7 @@ class ElasticSolver:
         self._D = None
         self._J_ksps: set[int] = set()      # the KSPs already configured on J
         self._J_key = None                  # (dt, u_n, v_n) of the Jacobian factorised in self.ksp
+        self._warm = None                   # (dt, u_n, v_n, u_{n+1}) of the last nonlinear step solved
         self._J_refreshed = False
         vec = self.uh.vector
         self._R = vec.duplicate()
@@ -684,7 +689,12 @@ class ElasticSolver:
 
         u_old = self._u_old
         u.copy(u_old)
-        u.axpy(dt, v)                               # predictor u_n + dt v_n (see the docstring)
+        warm = self._warm
+        if (self.cfg.newton_warm_start and warm is not None and warm[0] == dt
+                and np.array_equal(warm[1], u_old.array) and np.array_equal(warm[2], v.array)):
+            u.array[:] = warm[3]                    # this step again: from its last solution
+        else:
+            u.axpy(dt, v)                           # predictor u_n + dt v_n (see the docstring)
 
         def residual(x, R):
             ue = self._tmp2
@@ -710,6 +720,8 @@ class ElasticSolver:
         self.newton_its_last = its
         self.newton_its_total += its
         self.newton_residual_last = rn
+        self._warm = ((dt, u_old.array.copy(), v.array.copy(), u.array.copy())
+                      if ok and self.cfg.newton_warm_start else None)
         if not ok:
             u_old.copy(u)                           # leave the state at t_n
             self._ghosts_stale = True

@@ -224,6 +224,52 @@ def test_added_mass_explicit_unstable_implicit_converges_aitken_faster():
         assert np.abs(s.u - runs["aitken"][2]).max() <= 1e-2 * runs["aitken"][1]
 
 
+def test_extrapolated_guess_and_carried_aitken_omega_save_iterations():
+    """The first guess of a window u_n + (u_n - u_{n-1}) (extrapolation_order = 1) starts
+    ~10x closer than u_n (measured: median first residual 0.096 of the window's increment
+    against 1.0), and Aitken's omega carried over from the last window (aitken_carry) needs no
+    warm-up: 2.01 iterations per window against 3.0 (measured), the same converged answer."""
+    runs = {}
+    for ex, carry in ((0, False), (1, False), (0, True), (1, True)):
+        fl, so = added_mass_case()
+        s = make_scheme(cfg(scheme="serial-implicit", convergence=1e-8, extrapolation_order=ex,
+                            aitken_carry=carry, **{"max-iterations": 100}), fl, so)
+        s.run(windows=100)
+        runs[ex, carry] = (s.summary()["iterations_mean"],
+                           float(np.median([log[0] for log in s.iteration_log[2:]])), s.u.copy())
+    ref = runs[0, False]
+    assert ref[0] >= 2.9 and runs[0, True][0] <= 2.1 and runs[1, True][0] <= 2.1
+    assert runs[1, False][1] < 0.2 * ref[1] and runs[1, True][1] < 0.2 * runs[0, True][1]
+    for r in runs.values():
+        np.testing.assert_allclose(r[2], ref[2], rtol=0, atol=1e-6 * np.abs(ref[2]).max())
+    with pytest.raises(ConfigError, match="extrapolation_order"):
+        load_config({"extrapolation-order": 2})
+
+
+def test_increment_convergence_measure_converges_the_wall_velocity():
+    """convergence_measure = "increment" (default) stops at |r| <= tol |u - u_n|: the wall's
+    velocity (u - u_n)/dt, which the fluid's pressure answers as 1/dt, converges to ~tol.
+    "value" (|r| <= tol |u|) leaves an error in it of up to tol |u| / |u - u_n| (measured with
+    tol = 1e-3 over 100 windows: 3.7e-2 against 4.1e-4 of the velocity's maximum)."""
+    def run(**kw):
+        fl, so = added_mass_case()
+        s = make_scheme(cfg(scheme="serial-implicit", **{"max-iterations": 100}, **kw), fl, so)
+        us = []
+        for _ in range(100):
+            s.advance()
+            us.append(s.u[0, 0])
+        return np.array(us)
+    ref = run(convergence=1e-10)
+    vref = np.diff(ref) / 1e-3
+    err = {}
+    for m in ("value", "increment"):
+        v = np.diff(run(convergence=1e-3, convergence_measure=m)) / 1e-3
+        err[m] = np.abs(v - vref).max() / np.abs(vref).max()
+    assert err["increment"] < 2e-3 < 1e-2 < err["value"]
+    with pytest.raises(ConfigError, match="convergence_measure"):
+        load_config({"convergence-measure": "force"})
+
+
 def test_no_relaxation_diverges_with_clear_error():
     fl, so = added_mass_case()
     s = make_scheme(cfg(scheme="serial-implicit", acceleration="none", convergence=1e-8,

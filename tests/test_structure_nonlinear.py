@@ -211,3 +211,27 @@ def test_modified_newton_matches_full_and_reuses_the_factorisation_on_a_repeated
     scale = np.abs(tips["full"]).max()
     assert scale > 1e-3 * L
     np.testing.assert_allclose(tips["modified"], tips["full"], rtol=0, atol=1e-7 * scale)
+
+
+def test_warm_start_of_a_repeated_step_saves_newton_iterations(mesh):
+    """newton_warm_start: a step repeated from the same state under a slightly changed load (an
+    implicit sub-iteration) starts Newton from its last solution: fewer iterations than from the
+    predictor, the same answer to the Newton tolerance; off, the repeat starts afresh."""
+    res = {}
+    for warm in (False, True):
+        s = make(mesh, "nonlinear", newton_warm_start=warm)
+        tip_traction(s, 2.0e5, T_)
+        for _ in range(5):
+            s.advance()
+        st = s.save_state()
+        s.advance()
+        its_first = s.newton_its_last
+        s.load_state(st)
+        tip_traction(s, 2.02e5, T_)               # the next sub-iteration's load: 1 % more
+        s.advance()
+        res[warm] = (its_first, s.newton_its_last, s.uh.vector.array.copy())
+    print(res[False][:2], res[True][:2])
+    assert res[False][1] >= res[False][0] - 1 >= 1
+    assert res[True][1] < res[False][1]
+    u = res[False][2]
+    np.testing.assert_allclose(res[True][2], u, rtol=0, atol=1e-6 * np.abs(u).max())

@@ -53,3 +53,15 @@ def test_bad_config_exits_2(tmp_path, capsys):
     assert elastic_gate.main(BASE + ["--mesh", str(tmp_path / "missing.msh"), "--output-dir",
                                      str(tmp_path)]) == 2
     assert "not found" in capsys.readouterr().err
+
+
+def test_set_overrides_a_hyphenated_coupling_key_of_the_scene():
+    """The scene TOML spells preCICE's ``max-iterations``; ``--set coupling.max-iterations=7``
+    (either spelling) overrides it instead of failing as "given twice"."""
+    from workflows import coupled
+    wf = elastic_gate.WORKFLOW
+    for key in ("max-iterations", "max_iterations"):
+        args = coupled.build_parser(wf).parse_args(["--set", f"coupling.{key}=7",
+                                                    "--set", "coupling.convergence-measure=value"])
+        c = coupled.resolve(wf, args)["coupling"]
+        assert c.max_iterations == 7 and c.convergence_measure == "value"

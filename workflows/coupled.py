@@ -162,7 +162,11 @@ def resolve(wf: Workflow, args) -> dict:
         data["fluid"]["dt_mode"] = "fixed"
     if args.coupling is not None:
         data["coupling"]["scheme"] = scheme_from_cli(args.coupling)
-    apply_overrides(data, args.overrides)
+    # --set coupling.max-iterations=N overrides the scene's (normalised) max_iterations
+    def norm_set(item):
+        key, eq, val = str(item).partition("=")
+        return (key.replace("-", "_") + eq + val) if key.strip().startswith("coupling.") else item
+    apply_overrides(data, [norm_set(o) for o in (args.overrides or [])])
     data["coupling"] = normalise_keys(data.get("coupling"))
     schema = {"scene": wf.scene_cls, "fluid": FluidConfig, "structure": StructureConfig,
               "coupling": CouplingConfig, "output": OutputConfig}

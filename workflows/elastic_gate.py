@@ -6,7 +6,7 @@ clamped at its top; the gate bends and the water flows out beneath it.
         [--max-steps N] [--output-dir DIR] [--config FILE.toml] [--set section.key=value ...]
 
 Defaults (``workflows/scenes/elastic_gate.toml``): dx = 2.5 mm, dt = 2e-4 s, two-way implicit
-coupling (Aitken), t_end = 0.4 s. Exit codes: 0 done, 1 the run stopped (divergence, no
+coupling (Aitken, converged to 1e-3 of each window's move), t_end = 0.4 s. Exit codes: 0 done, 1 the run stopped (divergence, no
 convergence, a dead peer; outputs flushed), 2 bad config or mesh (before anything runs).
 
 Scene (``[scene]``, metres; x along the tank, y up; the bed is y = 0):
@@ -37,15 +37,17 @@ wetted face), ``probes.csv`` (gauges on the wetted face: ``scene.gauge_heights``
 (displacement, von Mises stress), ``particles.h5/.xdmf``, ``snap_*.png`` and plots.
 
 Status (measured, see README): with the default St Venant-Kirchhoff gate
-(``structure.kinematics = "nonlinear"``) the run reaches 0.4 s (71 ms/step, 5.1 sub-iterations);
-the free end peaks at ux = 38.9-40.1 mm, uy = +10-11 mm at t = 0.12-0.14 s (a flat maximum:
-round-off-level changes move it within that range). Not converged in dt: 36.4 mm at dt = 4e-4
-(and with generalized-alpha, rho_inf = 0, at 2e-4), 38.2 mm at 1e-4 with generalized-alpha,
-rho_inf = 0, after which that gate does not swing back; Newmark at 1e-4 diverges at 0.080 s
-(the step-to-step force oscillation returns). The linear gate also runs to
-0.4 s but overshoots (54.8 mm) and its tip moves down. Both needed the displacement-consistent
-wall velocity (``coupling.wall_velocity``): with the structure's Newmark velocity the force on
-the gate alternated step by step until the fluid diverged (0.096 s nonlinear, 0.233 s linear).
+(``structure.kinematics = "nonlinear"``, generalized-alpha with rho_inf = 0.8) and the implicit
+coupling converged against each window's move (``coupling.convergence_measure = "increment"``,
+1e-3) the run reaches 0.4 s (50 ms/step, 5.1 sub-iterations); the free end peaks at
+ux = 36.4 mm, uy = +8.7 mm at t = 0.108 s and is at 22.0 mm at 0.25 s, the same within 0.4 mm
+at dt = 4e-4 and 1e-4 up to 0.25 s (``scripts/gate_dt_study.py``). With the old measure against
+|u| the force on the gate jumped from step to step (the pressure answers an error in the wall's
+velocity as 1/dt) and the answer moved with dt (36.4 / 40.1 mm at 4e-4 / 2e-4, divergence at
+1e-4). Newmark (rho_inf = 1) agrees up to 0.25 s, then lets a step-to-step oscillation grow at
+dt = 1e-4. The linear gate overshoots and its tip moves down. The displacement-consistent wall
+velocity (``coupling.wall_velocity``) is needed too: with the structure's Newmark velocity the
+force on the gate alternated step by step until the fluid diverged.
 
 Reference: Antoci C., Gallati M., Sibilla S. (2007), Numerical simulation of fluid-structure
 interaction by SPH, Computers & Structures 85, 879-890 (experiment and figure of the gate's
