@@ -2,7 +2,7 @@
 
     python -m structure.bench [--out-dir results/bench] [--no-3d] [--no-mpi] [--steps N]
 
-Cases (``structure_bench.csv``: case, ranks, dofs, ms_per_step):
+Cases (``structure_bench.csv``: case, ranks, dofs, ms_per_step, newton_its_per_advance):
 
 * ``gate_p2``: the Antoci gate (0.079 m x 0.005 m, size 1.25 mm, P2, ~2.3k dofs), LU
   factorised once (PETSc's LU in one process, MUMPS on 2 ranks; ``gate_p2_mumps``: MUMPS in
@@ -12,7 +12,9 @@ Cases (``structure_bench.csv``: case, ranks, dofs, ms_per_step):
   modified / full Newton, under a suddenly applied hydrostatic-like load of 75 N/m (the gate's
   water load), i.e. large rotations; each step a new one (a repeated implicit sub-iteration
   reuses the factorised Jacobian and costs less); ``..._x5``: each step repeated 5 times from
-  its saved state (an implicit window of 5 sub-iterations), ms per advance.
+  its saved state (an implicit window of 5 sub-iterations, the load changed by 1e-4 each time),
+  ms per advance; a repeat starts Newton from the step's last solution
+  (``newton_warm_start``), ``gate_p2_nonlinear_cold_x5`` from the predictor.
 * ``plate3d_p2_cg-amg``: a 3-D plate (~100k dofs, P2 tetrahedra), CG + GAMG; a few steps only
   and skipped past ``time_budget_s`` (a benchmark, not a test).
 
@@ -52,6 +54,7 @@ def _time_case(case: str, mesh_file: Path, steps: int, solver: str, comm, load: 
         s.write_force(F); s.advance(); s.read_displacement()
     comm.barrier()
     t0 = time.perf_counter()
+    its0 = s.newton_its_total
     for k in range(steps):
         if repeat > 1:                         # an implicit window: the step repeated from its state
             st = s.save_state()
@@ -66,7 +69,9 @@ def _time_case(case: str, mesh_file: Path, steps: int, solver: str, comm, load: 
     comm.barrier()
     ms = 1e3 * (time.perf_counter() - t0) / (steps * repeat)   # per advance
     ms = comm.allreduce(ms, op=__import__("mpi4py").MPI.MAX)
-    return {"case": case, "ranks": comm.size, "dofs": s.ndofs, "ms_per_step": ms, "setup_s": setup}
+    newton = (s.newton_its_total - its0) / (steps * repeat) if cfg.kinematics == "nonlinear" else None
+    return {"case": case, "ranks": comm.size, "dofs": s.ndofs, "ms_per_step": ms, "setup_s": setup,
+            "newton_its_per_advance": newton}
 
 
 def _meshes(out_dir: Path, include_3d: bool) -> dict:
@@ -94,7 +99,10 @@ def run_bench(out_dir, include_3d: bool = True, mpi: bool = True, steps: int = 2
             _time_case("gate_p2_nonlinear_x5", meshes["gate_p2"], max(1, steps // 5), "direct", MPI.COMM_SELF,
                        load=75.0, repeat=5, kinematics="nonlinear", newton="modified"),
             _time_case("gate_p2_nonlinear_full_x5", meshes["gate_p2"], max(1, steps // 5), "direct",
-                       MPI.COMM_SELF, load=75.0, repeat=5, kinematics="nonlinear", newton="full")]
+                       MPI.COMM_SELF, load=75.0, repeat=5, kinematics="nonlinear", newton="full"),
+            _time_case("gate_p2_nonlinear_cold_x5", meshes["gate_p2"], max(1, steps // 5), "direct",
+                       MPI.COMM_SELF, load=75.0, repeat=5, kinematics="nonlinear", newton="modified",
+                       newton_warm_start=False)]
     if mpi and shutil.which("mpirun"):
         res = out_dir / "bench_child.json"
         env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
@@ -113,9 +121,11 @@ def run_bench(out_dir, include_3d: bool = True, mpi: bool = True, steps: int = 2
             print("structure.bench: time budget spent, 3-D case skipped", file=sys.stderr)
     with open(out_dir / "structure_bench.csv", "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["case", "ranks", "dofs", "ms_per_step"])
+        w.writerow(["case", "ranks", "dofs", "ms_per_step", "newton_its_per_advance"])
         for r in rows:
-            w.writerow([r["case"], r["ranks"], r["dofs"], f"{r['ms_per_step']:.4f}"])
+            nw = r.get("newton_its_per_advance")
+            w.writerow([r["case"], r["ranks"], r["dofs"], f"{r['ms_per_step']:.4f}",
+                        "" if nw is None else f"{nw:.3f}"])
     return {f"{r['case']}@{r['ranks']}": r for r in rows}
 
 
@@ -138,8 +148,9 @@ def main(argv=None) -> int:
         return 0
     rows = run_bench(a.out_dir, include_3d=a.include_3d, mpi=a.mpi, steps=a.steps)
     for k, r in rows.items():
+        nw = r.get("newton_its_per_advance")
         print(f"{r['case']:22s} ranks={r['ranks']} dofs={r['dofs']:7d} {r['ms_per_step']:9.3f} ms/step"
-              f"  (setup {r['setup_s']:.2f} s)")
+              f"  (setup {r['setup_s']:.2f} s)" + ("" if nw is None else f", {nw:.2f} Newton its/advance"))
     return 0
 
 
