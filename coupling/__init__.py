@@ -3,7 +3,7 @@
 Imports only NumPy/SciPy at import time (no numba, no dolfinx; mpi4py and h5py lazily).
 """
 from .config import CLI_SCHEMES, CouplingConfig, load as load_config, scheme_from_cli
-from .mapping import NearestSurfaceMap
+from .mapping import NearestSurfaceMap, WatchPoints
 from .protocol import (AnalyticFluid, CouplingError, FaultySolid, Participant, PrescribedSolid,
                        SpringSolid)
 from .schemes import (CouplingWarning, FluidOnly, OneWay, Scheme, SerialExplicit, SerialImplicit,

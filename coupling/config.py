@@ -7,7 +7,9 @@ through :data:`CLI_SCHEMES`.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+import re
+from dataclasses import dataclass, field
 from typing import Any, Literal, Mapping
 
 from workflows.config import ConfigError, from_dict
@@ -40,6 +42,9 @@ class CouplingConfig:
     solid_ranks: int = 1
     peer_timeout_s: float = 10.0
     interface_tolerance: float = 1.0      # allowed gap/overlap as a fraction of dx
+    # preCICE's watch-points: name = [x, y(, z)], points on the structure's interface (reference
+    # configuration); their displacement goes to watchpoints.csv and the summary
+    watch_points: dict = field(default_factory=dict)
 
     def __post_init__(self):
         if not (0.0 < self.initial_relaxation <= 1.0):
@@ -74,6 +79,16 @@ class CouplingConfig:
             raise ConfigError(f"coupling.peer_timeout_s: {self.peer_timeout_s} must be > 0")
         if self.interface_tolerance <= 0.0:
             raise ConfigError(f"coupling.interface_tolerance: {self.interface_tolerance} must be > 0")
+
+        for name, pt in self.watch_points.items():
+            if not re.fullmatch(r"[A-Za-z0-9_.-]+", str(name)):
+                raise ConfigError(f"coupling.watch_points: name {name!r}: use letters, digits, '_', "
+                                  "'-' or '.' (it names CSV columns)")
+            if (not isinstance(pt, (list, tuple)) or len(pt) not in (2, 3)
+                    or not all(isinstance(c, (int, float)) and not isinstance(c, bool)
+                               and math.isfinite(c) for c in pt)):
+                raise ConfigError(f"coupling.watch_points.{name}: {pt!r}: expected [x, y] or "
+                                  "[x, y, z], the point's coordinates in metres")
 
     @property
     def two_way(self) -> bool:

@@ -319,3 +319,54 @@ class NearestSurfaceMap:
         if F.shape[0] != self.n_points:
             raise ValueError(f"conservative: expected {self.n_points} point rows, got {F.shape[0]}")
         return np.ascontiguousarray(self._wt @ F)
+
+
+class WatchPoints:
+    """preCICE's watch-points: named points on the structure's interface whose displacement is
+    logged. Each point is projected onto the interface (reference configuration) once and its
+    displacement interpolated consistently from the nodal one, as the fluid's particles are.
+
+    ``points``: {name: [x, y(, z)]}; ``tolerance``: the largest allowed distance of a point from
+    the interface (a point farther off is a typo, not a place on the structure)."""
+
+    def __init__(self, points: dict, nodes, facets, tolerance: float):
+        nodes = _as2d(nodes, "nodes")
+        dim = nodes.shape[1]
+        self.names = list(points)
+        for n in self.names:
+            if len(points[n]) != dim:
+                raise ValueError(f"watch point {n!r}: {list(points[n])} has {len(points[n])} "
+                                 f"coordinates; the interface is {dim}-D")
+        P = np.array([points[n] for n in self.names], dtype=np.float64).reshape(-1, dim)
+        self.points = P
+        self.map = NearestSurfaceMap(nodes, facets, P) if len(P) else None
+        if self.map is not None:
+            far = np.flatnonzero(self.map.distance > tolerance)
+            if far.size:
+                raise ValueError("watch point(s) off the structure's interface: " + "; ".join(
+                    f"{self.names[i]!r} at {P[i].tolist()} is {self.map.distance[i]:.3g} m from it "
+                    f"(nearest interface point {self.map.projected[i].round(6).tolist()})" for i in far)
+                    + f"; allowed: {tolerance:.3g} m")
+        self.dim = dim
+        self.peak = np.zeros(len(P))
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def columns(self) -> list[str]:
+        """CSV columns after ``t``: ``<name>_ux, <name>_uy(, <name>_uz)`` per point."""
+        return [f"{n}_u{c}" for n in self.names for c in "xyz"[:self.dim]]
+
+    def values(self, u) -> np.ndarray:
+        """The points' displacements from the nodal ones (m, dim), flattened like columns();
+        the running peak of |u| per point is kept in ``peak``."""
+        if self.map is None:
+            return np.zeros(0)
+        w = self.map.consistent(u)
+        self.peak = np.maximum(self.peak, np.sqrt((w * w).sum(axis=1)))
+        return w.ravel()
+
+    def summary(self) -> dict:
+        return {n: {"point": self.points[i].tolist(),
+                    "distance_to_interface": float(self.map.distance[i]),
+                    "peak_displacement": float(self.peak[i])} for i, n in enumerate(self.names)}

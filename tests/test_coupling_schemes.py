@@ -57,6 +57,8 @@ def test_config_defaults_and_hyphenated_keys():
     ({"solid_ranks": 2}, "transport"),
     ({"bogus": 1}, "unknown key 'coupling.bogus'"),
     ({"max-iterations": 3, "max_iterations": 4}, "given twice"),
+    ({"watch-points": {"tip": [0.1]}}, r"watch_points.tip: \[0.1\]: expected \[x, y\]"),
+    ({"watch-points": {"a b": [0.1, 0.0]}}, "watch_points: name 'a b'"),
 ])
 def test_config_rejects_bad_values(table, word):
     with pytest.raises(ConfigError, match=word):

@@ -65,3 +65,26 @@ def test_set_overrides_a_hyphenated_coupling_key_of_the_scene():
                                                     "--set", "coupling.convergence-measure=value"])
         c = coupled.resolve(wf, args)["coupling"]
         assert c.max_iterations == 7 and c.convergence_measure == "value"
+
+
+def test_watch_points_follow_the_interface(tmp_path, capsys):
+    """coupling.watch_points (preCICE's watch-points): a point at the gate's free end reads the
+    same displacement as gate_tip.csv; a point off the interface is a bad input (exit 2)."""
+    gap = 0.005                                   # gate_gap 0: one particle spacing (dx = 5 mm)
+    args = BASE + ["--max-steps", "3", "--output-dir", str(tmp_path), "--set", "output.png=false",
+                   "--set", "output.snapshot_dt=0", "--set", f"coupling.watch-points.tip=[0.1, {gap}]",
+                   "--set", "coupling.watch-points.mid=[0.1, 0.04]"]
+    assert elastic_gate.main(args) == 0
+    w = np.genfromtxt(tmp_path / "watchpoints.csv", delimiter=",", skip_header=1, names=True)
+    tip = np.genfromtxt(tmp_path / "gate_tip.csv", delimiter=",", skip_header=1, names=True)
+    assert w.dtype.names == ("t", "tip_ux", "tip_uy", "mid_ux", "mid_uy") and len(w) == 4
+    np.testing.assert_allclose(w["tip_ux"], tip["ux"], rtol=0, atol=1e-12 * abs(tip["ux"]).max())
+    np.testing.assert_allclose(w["tip_uy"], tip["uy"], rtol=0, atol=1e-12 * abs(tip["ux"]).max())
+    assert 0 < w["mid_ux"][-1] < w["tip_ux"][-1]  # clamped at the top: less motion higher up
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["watch_points"]["tip"]["distance_to_interface"] < 1e-12
+    assert s["watch_points"]["mid"]["peak_displacement"] > 0
+    bad = BASE + ["--max-steps", "1", "--output-dir", str(tmp_path / "bad"),
+                  "--set", "coupling.watch-points.tip=[0.3, 0.02]"]
+    assert elastic_gate.main(bad) == 2
+    assert "'tip' at [0.3, 0.02] is 0.2 m from it" in capsys.readouterr().err

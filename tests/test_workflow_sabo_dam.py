@@ -71,9 +71,15 @@ def test_replay_on_another_mesh_conserves_the_force(one_way, tmp_path):
     out = tmp_path / "replay"
     assert sabo_dam.main(TINY + QUIET + ["--output-dir", str(out), "--replay",
                                          str(one_way / "loads.h5"),
-                                         "--set", "scene.mesh_size=0.0025"]) == 0
+                                         "--set", "scene.mesh_size=0.0025",
+                                         "--set", "coupling.watch-points.crest=[0.1, 0.15]"]) == 0
     s = summary(out)
     assert s["mode"] == "replay" and s["steps"] == 3
+    w = csv(out / "watchpoints.csv")          # the crest of the wetted face = the plate's tip
+    tip = csv(out / "plate_tip.csv")
+    assert w.shape == (4, 3) and abs(w[-1, 1]) > 0
+    np.testing.assert_allclose(w[:, 1:], tip[:, 1:], rtol=0, atol=1e-12 * abs(tip[:, 1]).max())
+    assert s["watch_points"]["crest"]["peak_displacement"] > 0
     assert s["force_conservation_rel"] < 1e-10
     F = csv(one_way / "force.csv")            # the fluid's force meter, t = 0 row first
     np.testing.assert_allclose(s["force_total_recorded_last"], F[-1, 1:3], rtol=1e-10, atol=1e-12)

@@ -12,8 +12,10 @@ where the structure is (:class:`SceneSetup`). Everything else lives here:
   resolved config is written as ``config.toml`` in the output folder.
 * **the loop** (:func:`run_fluid_side`): the coupling scheme (``none | one-way |
   serial-explicit | serial-implicit``) window by window, with a tqdm progress bar, sampling the
-  fluid (``probes.csv``, ``force.csv``), the structure's free end (``<tip>.csv``: ``t, ux, uy``)
-  and the coupling (``coupling.csv``), particle snapshots (``particles.h5/.xdmf``, PNGs), the
+  fluid (``probes.csv``, ``force.csv``), the structure's free end (``<tip>.csv``: ``t, ux, uy``),
+  the watch points (``watchpoints.csv``: ``t, <name>_ux, <name>_uy`` for each
+  ``coupling.watch_points`` entry ``name = [x, y]`` on the interface; also in replays) and the
+  coupling (``coupling.csv``), particle snapshots (``particles.h5/.xdmf``, PNGs), the
   structure's displacement and von Mises stress (``structure.xdmf``, written by the solid side),
   and, for one-way runs, the interface loads (``loads.h5``) for ``--replay``.
 * **faults**: a diverging fluid, an implicit window that does not converge (with
@@ -165,7 +167,11 @@ def resolve(wf: Workflow, args) -> dict:
     # --set coupling.max-iterations=N overrides the scene's (normalised) max_iterations
     def norm_set(item):
         key, eq, val = str(item).partition("=")
-        return (key.replace("-", "_") + eq + val) if key.strip().startswith("coupling.") else item
+        parts = key.strip().split(".")
+        if len(parts) >= 2 and parts[0] == "coupling":
+            parts[1] = parts[1].replace("-", "_")   # the key, not a watch point's name below it
+            return ".".join(parts) + eq + val
+        return item
     apply_overrides(data, [norm_set(o) for o in (args.overrides or [])])
     data["coupling"] = normalise_keys(data.get("coupling"))
     schema = {"scene": wf.scene_cls, "fluid": FluidConfig, "structure": StructureConfig,
@@ -337,6 +343,24 @@ def boundary_body(builder, name: str, face_x: float, y0: float, length: float, c
     return n, dy
 
 
+def _watch_points(ccfg, itf, dx: float, out):
+    """``coupling.watch_points`` on the interface ``itf`` ({"nodes", "facets"}): the
+    :class:`coupling.WatchPoints` and their ``watchpoints.csv`` series (``t``, then
+    ``<name>_ux, <name>_uy``), or (None, None). A point farther than 2 dx from the interface is
+    a bad input (InputError naming it)."""
+    if itf is None or not ccfg.watch_points:
+        return None, None
+    from coupling.mapping import WatchPoints
+    try:
+        watch = WatchPoints(ccfg.watch_points, itf["nodes"], itf["facets"], 2.0 * dx)
+    except ValueError as e:
+        raise InputError(f"coupling.watch_points: {e}") from e
+    ts = out.timeseries("watchpoints.csv", ["t"] + watch.columns(),
+                        "displacement of the watch points (coupling.watch_points, on the "
+                        "structure's interface) [m]; t [s]")
+    return watch, ts
+
+
 def tip_index(nodes: np.ndarray, which: str) -> int:
     """The interface node at the structure's free end: lowest (``min_y``) or highest (``max_y``)
     node of the wet face (ties: the one nearest the mean x of the interface)."""
@@ -461,6 +485,7 @@ def run_fluid_side(wf: Workflow, sections: dict, setup: SceneSetup, out: RunOutp
         except CouplingError as e:
             raise InputError(f"bad structure mesh for this scene: {e}") from e
         itip = tip_index(mapping.nodes, setup.tip)
+    watch, watch_ts = _watch_points(ccfg, itf if uses_solid else None, solver.dx, out)
     fout = FluidOutputs(out, solver, gauges=setup.gauges, meters=[setup.boundary],
                         snapshots=ocfg.snapshots, png=ocfg.png, extra_png=setup.extra_png)
     tip_ts = out.timeseries(setup.tip_file, ["t", "ux", "uy"],
@@ -481,6 +506,10 @@ def run_fluid_side(wf: Workflow, sections: dict, setup: SceneSetup, out: RunOutp
             vmax = float(np.sqrt((sch.v * sch.v).sum(axis=1)).max()) if sch.v.size else 0.0
             state["peak_vel"] = max(state["peak_vel"], vmax)
             state["peak_tip"] = max(state["peak_tip"], float(np.hypot(*sch.u[itip, :2])))
+            if watch is not None:
+                w = watch.values(sch.u)            # every window: the running peaks stay exact
+                if rep.step % ocfg.sample_every == 0:
+                    watch_ts.append([rep.t, *w])
         cpl_ts.append([rep.t, rep.iterations, rep.residual, rep.omega, rep.work, rep.interface_work,
                        rep.solid_energy, rep.max_displacement, *rep.force_total[:2]])
 
@@ -488,6 +517,8 @@ def run_fluid_side(wf: Workflow, sections: dict, setup: SceneSetup, out: RunOutp
                          on_window=on_window)
     if uses_solid:
         tip_ts.append([scheme.t, scheme.u[itip, 0], scheme.u[itip, 1]])
+        if watch is not None:
+            watch_ts.append([scheme.t, *watch.values(scheme.u)])
     t_end = scene.t_end
     max_steps = scene.max_steps or None
     k = ccfg.window
@@ -622,6 +653,7 @@ def run_fluid_side(wf: Workflow, sections: dict, setup: SceneSetup, out: RunOutp
         "peak_gauge_pressure_avg": peak_p_avg,
         "peak_displacement": peak_disp, "peak_tip_displacement": state["peak_tip"],
         "peak_interface_velocity": state["peak_vel"],
+        "watch_points": watch.summary() if watch is not None else {},
         "coupling_iterations_mean": float(ssum.get("iterations_mean", 0.0)),
         "coupling_iterations_max": int(ssum.get("iterations_max", 0)),
         "interface_energy_balance": _energy_balance(ssum),
@@ -668,6 +700,9 @@ def run_replay(wf: Workflow, sections: dict, setup: SceneSetup, out: RunOutput, 
         tip_ts = out.timeseries(setup.tip_file, ["t", "ux", "uy"],
                                 "replay: displacement of the structure's free end [m]; t [s]")
         tip_ts.append([0.0, 0.0, 0.0])
+        watch, watch_ts = _watch_points(sections["coupling"], itf, sections["fluid"].dx, out)
+        if watch is not None:
+            watch_ts.append([0.0, *watch.values(np.zeros_like(mapping.nodes))])
         e0 = solid.energies()
         rec, app = [], []
         peak, t_prev = 0.0, 0.0
@@ -685,8 +720,11 @@ def run_replay(wf: Workflow, sections: dict, setup: SceneSetup, out: RunOutput, 
             rec.append(F.sum(axis=0))
             app.append(Fn.sum(axis=0))
             peak = max(peak, float(np.sqrt((u * u).sum(axis=1)).max()))
+            w = watch.values(u) if watch is not None else None
             if (i + 1) % ocfg.sample_every == 0:
                 tip_ts.append([t, u[itip, 0], u[itip, 1]])
+                if watch is not None:
+                    watch_ts.append([t, *w])
             t_prev = t
         e1 = solid.energies()
         solid.finalize()
@@ -718,6 +756,7 @@ def run_replay(wf: Workflow, sections: dict, setup: SceneSetup, out: RunOutput, 
         "mapping_max_distance": float(mapping.distance.max()),
         "peak_force": float(Fm.max()), "peak_gauge_pressure": None,
         "peak_displacement": peak, "coupling_iterations_mean": 1.0,
+        "watch_points": watch.summary() if watch is not None else {},
         "interface_energy_balance": {
             "work_fluid_on_structure": W, "structure_energy_change": dE,
             "relative_mismatch": abs(dE - W) / max(abs(W), abs(dE), 1e-300),
