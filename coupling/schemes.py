@@ -348,10 +348,10 @@ class SerialImplicit(Scheme):
     residual against the window's own move; ``"value"`` |r| <= tol |u| (preCICE's relative
     measure). The fluid gets the wall velocity (u - u_n)/dt and an incompressible fluid answers
     an error e in it with a pressure ~ rho L e/dt: against |u| an error tol |u| in the wall's
-    place gives a pressure error that grows as 1/dt^2. Measured on the elastic gate (dt = 2e-4,
-    t = 0.03-0.06 s): the step-to-step change of the gate force was 37 N/m rms (value, 1e-4;
-    the force dropped to 0 N/m on some steps), 3.3 N/m (increment, 1e-3; the one-way fluid's
-    own is 3.5) and 1.0 N/m (increment, 1e-4), on a 36 N/m mean force.
+    place gives a pressure error that grows as 1/dt^2. Measured on the elastic gate's first
+    0.06 s (dt = 2e-4, the summary's ``force_change_rms``): the step-to-step change of the gate
+    force was 27.5 N/m rms (value, 1e-4; the force dropped to 0 N/m on some steps), 2.7 N/m
+    (increment, 1e-3) and 1.8 N/m (increment, 1e-4), on a 25 N/m mean force.
 
     The first guess of a window is the last accepted displacement moved on by the last window's
     increment (``extrapolation_order = 1``, preCICE's first-order extrapolation, scaled to the

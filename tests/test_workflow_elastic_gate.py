@@ -10,7 +10,8 @@ from workflows import elastic_gate
 
 BASE = ["--dx", "0.005", "--set", "output.progress=false", "--set", "scene.mesh_size=0.0025"]
 KEYS = ("steps", "particles", "dt", "wall_time_s", "ms_per_step", "peak_force",
-        "peak_gauge_pressure", "peak_displacement", "coupling_iterations_mean")
+        "peak_gauge_pressure", "peak_displacement", "coupling_iterations_mean",
+        "force_change_rms", "force_mean")
 
 
 def test_implicit_smoke(tmp_path):

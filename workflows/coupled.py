@@ -626,6 +626,14 @@ def run_fluid_side(wf: Workflow, sections: dict, setup: SceneSetup, out: RunOutp
     peak_force_avg = _peak_running_mean(F[:, 0], np.sqrt(F[:, 1] ** 2 + F[:, 2] ** 2)) if len(F) else 0.0
     peak_p_avg = (_peak_running_mean(P[:, 0], P[:, fout.probes.columns.index(peak_g)])
                   if peak_g is not None and len(P) else None)
+    # a pressure-oscillation indicator: the rms change of the meter's force from one sample to
+    # the next (step to step with output.sample_every = 1), against the mean force
+    if len(F) > 2:
+        dF = np.diff(F[1:, 1:3], axis=0)        # from the first step on (row 0 is t = 0)
+        force_change_rms = float(np.sqrt(np.mean((dF * dF).sum(axis=1))))
+        force_mean = float(np.sqrt((F[1:, 1:3].mean(axis=0) ** 2).sum()))
+    else:
+        force_change_rms, force_mean = 0.0, 0.0
     peak_disp = float(ssum.get("peak_displacement", 0.0))
     scfg = sections["structure"]
     v = verdict(peak_disp, state["peak_vel"], solver.dx, setup.speed_scale, fcfg.rho0, scfg.rho,
@@ -650,6 +658,7 @@ def run_fluid_side(wf: Workflow, sections: dict, setup: SceneSetup, out: RunOutp
         "peak_force_meter": setup.boundary,
         "peak_gauge_pressure": peak_p, "peak_gauge": peak_g,
         "averaging_window_s": AVG_WINDOW_S, "peak_force_avg": peak_force_avg,
+        "force_change_rms": force_change_rms, "force_mean": force_mean,
         "peak_gauge_pressure_avg": peak_p_avg,
         "peak_displacement": peak_disp, "peak_tip_displacement": state["peak_tip"],
         "peak_interface_velocity": state["peak_vel"],
