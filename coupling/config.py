@@ -32,6 +32,7 @@ class CouplingConfig:
     convergence_measure: Literal["increment", "value"] = "increment"   # relative to |u - u_n| or |u|
     time_windows_reused: int = 8          # IQN-ILS: windows whose secant pairs are reused
     extrapolation_order: int = 1          # serial-implicit first guess: 0 u_n, 1 u_n + dt/dt_{n-1} (u_n - u_{n-1})
+    #                                       (aitken/constant/none; iqn-ils always starts from u_n + dt v_n)
     on_no_convergence: Literal["stop", "continue"] = "stop"
     window: int = 1                       # fluid steps per coupling window
     subcycle: int = 1                     # structure steps per window
@@ -80,6 +81,9 @@ class CouplingConfig:
         if self.interface_tolerance <= 0.0:
             raise ConfigError(f"coupling.interface_tolerance: {self.interface_tolerance} must be > 0")
 
+        if not isinstance(self.watch_points, Mapping):
+            raise ConfigError(f"coupling.watch_points: {self.watch_points!r}: expected a table "
+                              "name = [x, y] (e.g. --set coupling.watch-points.tip=[0.1,0.0025])")
         for name, pt in self.watch_points.items():
             if not re.fullmatch(r"[A-Za-z0-9_.-]+", str(name)):
                 raise ConfigError(f"coupling.watch_points: name {name!r}: use letters, digits, '_', "

@@ -68,6 +68,10 @@ class StepReport:
     wall_s: float
 
 
+#: ``convergence_measure = "increment"``: |u - u_n| floored at this fraction of |u|
+INCREMENT_FLOOR = 1e-3
+
+
 def _norm(a: np.ndarray) -> float:
     return float(np.sqrt(np.sum(a * a)))
 
@@ -345,7 +349,8 @@ class SerialImplicit(Scheme):
     ``convergence`` or ``max_iterations`` is reached.
 
     Convergence (``convergence_measure``): ``"increment"`` (default) |r| <= tol |u - u_n|, the
-    residual against the window's own move; ``"value"`` |r| <= tol |u| (preCICE's relative
+    residual against the window's own move (floored at 1e-3 |u|, so that a structure coming to
+    rest, whose answers carry its solver's tolerance, still converges); ``"value"`` |r| <= tol |u| (preCICE's relative
     measure). The fluid gets the wall velocity (u - u_n)/dt and an incompressible fluid answers
     an error e in it with a pressure ~ rho L e/dt: against |u| an error tol |u| in the wall's
     place gives a pressure error that grows as 1/dt^2. Measured on the elastic gate's first
@@ -451,7 +456,9 @@ class SerialImplicit(Scheme):
             if cfg.convergence_measure == "increment":
                 # against the window's move: the fluid sees the wall's velocity (u - u_n)/dt,
                 # and its pressure answers an error in that velocity as 1/dt
-                nu = max(_norm(u - u0), 1e-6 * _norm(u))
+                # (floored at 1e-3 |u|: a structure at rest answers to its own solver
+                # tolerance, and the correction cannot shrink below that)
+                nu = max(_norm(u - u0), INCREMENT_FLOOR * _norm(u))
                 res = 0.0 if nr == 0.0 else (nr / nu if nu > 0.0 else 1.0)
             else:
                 nu = _norm(u)

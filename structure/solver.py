@@ -66,11 +66,12 @@ at |R| <= newton_rtol max(|R_0|, |b|) or |du| <= 1e-10 |u|; newton_max_it iterat
 that raise StructureDivergence (the state is left at t_n). ``newton = "modified"`` (default)
 keeps the Jacobian of the step's predictor while each iteration cuts |R| 4x, and reuses its
 factorisation when the same step is repeated (implicit coupling); ``"full"`` re-assembles it at
-every iteration. A repeated step (the same dt, u_n, v_n: an implicit sub-iteration after
-load_state) starts from its last solution instead of the predictor (``newton_warm_start``,
-default on): the loads change little between sub-iterations, so Newton needs fewer iterations;
-the answer then depends on the previous sub-iteration within the Newton tolerance (off: a repeat
-is bit-identical to the first solve). The forms of f_int, K_T and psi are built once, on a
+every iteration. A repeated step (the same step number and dt: an implicit sub-iteration after
+load_state, each sub-step of a subcycled window) starts from u_n plus the increment of its last
+solution instead of the predictor (``newton_warm_start``, default on): the loads change little
+between sub-iterations, so Newton needs fewer iterations; the answer then depends on the
+previous sub-iteration within the Newton tolerance (off: a repeat is bit-identical to the first
+solve). The forms of f_int, K_T and psi are built once, on a
 Function holding the iterate.
 Loads: nodal forces (``write_force``) enter R as they are (the fluid computes them on the
 current surface); a traction (``set_traction``) is a dead load per unit reference area.
@@ -90,6 +91,8 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from meshes.names import CLAMPED, INTERFACE
+
+_WARM_KEEP = 8   # Newton warm start: the last steps remembered (the sub-steps of a subcycled window)
 from structure.config import StructureConfig, StructureDivergence, check_dt, time_parameters
 from structure.mesh import MeshError, read_mesh
 from workflows.config import ConfigError
@@ -266,7 +269,7 @@ class ElasticSolver:
         self._D = None
         self._J_ksps: set[int] = set()      # the KSPs already configured on J
         self._J_key = None                  # (dt, u_n, v_n) of the Jacobian factorised in self.ksp
-        self._warm = None                   # (dt, u_n, v_n, u_{n+1}) of the last nonlinear step solved
+        self._warm = {}                     # step n -> (dt, u_{n+1} - u_n) of the last nonlinear steps solved
         self._J_refreshed = False
         vec = self.uh.vector
         self._R = vec.duplicate()
@@ -689,11 +692,16 @@ class ElasticSolver:
 
         u_old = self._u_old
         u.copy(u_old)
-        warm = self._warm
-        if (self.cfg.newton_warm_start and warm is not None and warm[0] == dt
-                and np.array_equal(warm[1], u_old.array) and np.array_equal(warm[2], v.array)):
-            u.array[:] = warm[3]                    # this step again: from its last solution
+        # this step again (the same step number and dt: an implicit sub-iteration after
+        # load_state; with subcycling each sub-step has its own entry): from the last solution's
+        # increment, u_n + (u_{n+1} - u_n)_last. Agreed on by every rank
+        hit = self._warm.get(self.step) if self.cfg.newton_warm_start else None
+        if hit is not None and hit[0] != dt:
+            hit = None
+        if self.comm.allreduce(hit is not None, op=MPI.LAND):
+            u.axpy(1.0, hit[1])                     # u = u_n + du_last
         else:
+            hit = None
             u.axpy(dt, v)                           # predictor u_n + dt v_n (see the docstring)
 
         def residual(x, R):
@@ -713,6 +721,8 @@ class ElasticSolver:
         key = self._J_key
         have_J = (self.cfg.newton == "modified" and key is not None and key[0] == dt
                   and np.array_equal(key[1], u_old.array) and np.array_equal(key[2], v.array))
+        # a collective decision: a rank re-assembling J alone would hang the others
+        have_J = self.comm.allreduce(bool(have_J), op=MPI.LAND)
         ok, its, rn, r0 = self._newton(u, residual, lambda: self._assemble_J(1.0 - af, self._D, self.ksp),
                                        self.ksp, scale=b.norm(), have_J=have_J)
         self._J_key = (None if self._J_refreshed or self.cfg.newton == "full"
@@ -720,8 +730,13 @@ class ElasticSolver:
         self.newton_its_last = its
         self.newton_its_total += its
         self.newton_residual_last = rn
-        self._warm = ((dt, u_old.array.copy(), v.array.copy(), u.array.copy())
-                      if ok and self.cfg.newton_warm_start else None)
+        if ok and self.cfg.newton_warm_start:
+            du = u.copy()
+            du.axpy(-1.0, u_old)
+            self._warm.pop(self.step, None)         # (re)insert: the newest last
+            self._warm[self.step] = (dt, du)
+            while len(self._warm) > _WARM_KEEP:
+                self._warm.pop(next(iter(self._warm)))
         if not ok:
             u_old.copy(u)                           # leave the state at t_n
             self._ghosts_stale = True

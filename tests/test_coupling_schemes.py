@@ -438,3 +438,44 @@ def test_import_pulls_no_solver_packages():
             "('numba', 'dolfinx', 'fluid', 'structure')]; print(bad); sys.exit(1 if bad else 0)")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_increment_measure_converges_for_a_structure_at_rest():
+    """A damped structure settling under a steady load answers to its own solver tolerance
+    (modelled: its displacement perturbed by 1e-9 relative, like Newton's). Against the
+    window's vanishing move alone the correction could never get below that; floored at
+    1e-3 |u| the windows keep converging (no window at the iteration cap)."""
+    class Noisy(SpringSolid):
+        rng = np.random.default_rng(0)
+
+        def read_displacement(self):
+            u, v = super().read_displacement()
+            return u * (1.0 + 1e-9 * self.rng.standard_normal(u.shape)), v
+
+    nodes, facets = wall(m=6)
+    fl = AnalyticFluid(nodes.copy(), lambda t, p: np.c_[1.0 + 0 * p[:, 0], 0 * p[:, 0]],
+                       added_mass=2.0, dt=1e-3)
+    so = Noisy(nodes, facets, mass=1.0, stiffness=1e3, damping=60.0)
+    s = make_scheme(cfg(scheme="serial-implicit", convergence=1e-4, on_no_convergence="continue",
+                        **{"max-iterations": 50}), fl, so)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", CouplingWarning)
+        s.run(windows=1500)
+    its = np.array([r.iterations for r in s.reports])
+    du = abs(s.reports[-1].max_displacement - s.reports[-2].max_displacement)
+    assert du < 1e-6 * s.reports[-1].max_displacement      # at rest by the end
+    assert not s.unconverged and its[-300:].mean() <= 2.0
+
+
+def test_watch_points_interpolate_a_linear_field_between_nodes():
+    from coupling import WatchPoints
+    nodes, facets = wall(m=5)                   # x = 0.3, y in [0, 0.1], nodes every 25 mm
+    w = WatchPoints({"a": [0.3, 0.0125], "b": [0.3005, 0.07]}, nodes, facets, tolerance=1e-3)
+    u = np.c_[2.0 * nodes[:, 1], -nodes[:, 1] + 0.5]
+    np.testing.assert_allclose(w.values(u), [0.025, 0.4875, 0.14, 0.43], rtol=0, atol=1e-14)
+    assert w.columns() == ["a_ux", "a_uy", "b_ux", "b_uy"]
+    assert w.summary()["b"]["distance_to_interface"] == pytest.approx(5e-4, rel=1e-9)
+    with pytest.raises(ValueError, match=r"'a' at \[0.31, 0.05\] is 0.01 m from it"):
+        WatchPoints({"a": [0.31, 0.05]}, nodes, facets, tolerance=1e-3)
+    with pytest.raises(ConfigError, match="expected a table name = "):
+        load_config({"watch-points": [0.1, 0.0]})

@@ -159,8 +159,12 @@ def test_config_kinematics_and_newton_keys():
 
 
 # -- 5. save / load -------------------------------------------------------------------------
-def test_save_load_bit_identical_nonlinear(mesh):
-    s = make(mesh, scheme="generalized-alpha", rho_inf=0.7, rayleigh_beta=1e-5)
+@pytest.mark.parametrize("warm", [False, True])
+def test_save_load_bit_identical_nonlinear(mesh, warm):
+    """Continuation after load_state: bit-identical without the Newton warm start; with it the
+    repeated steps start from their last increments and agree to the Newton tolerance."""
+    s = make(mesh, scheme="generalized-alpha", rho_inf=0.7, rayleigh_beta=1e-5,
+             newton_warm_start=warm)
     nodes, _ = s.interface()
     F = np.zeros_like(nodes)
     F[:, 1] = -2.0e5 / len(nodes)                # static v/L ~ 0.03: Newton has work to do
@@ -173,6 +177,10 @@ def test_save_load_bit_identical_nonlinear(mesh):
     assert s.step == 1
     s.write_force(2 * F); s.advance(); s.advance()
     u2, v2 = s.read_displacement(); e2 = s.energies()
+    if warm:
+        np.testing.assert_allclose(u2, u1, rtol=0, atol=1e-7 * np.abs(u1).max())
+        assert s.newton_its_last < n1
+        return
     assert np.array_equal(u1, u2) and np.array_equal(v1, v2)
     assert e1 == e2 and s.newton_its_last == n1 >= 2
 
@@ -191,10 +199,10 @@ def test_newton_failure_message_and_state(mesh):
 def test_modified_newton_matches_full_and_reuses_the_factorisation_on_a_repeated_step(mesh):
     """newton = "modified" and "full" converge to the same step (to the Newton tolerance); a step
     repeated from a saved state (an implicit coupling sub-iteration) reuses the factorised
-    Jacobian and gives the bit-identical result."""
+    Jacobian and, without the warm start, gives the bit-identical result."""
     tips = {}
     for nw in ("full", "modified"):
-        s = make(mesh, "nonlinear", newton=nw)
+        s = make(mesh, "nonlinear", newton=nw, newton_warm_start=False)
         tip_traction(s, 2.0e5, T_)
         for _ in range(5):
             s.advance()
@@ -235,3 +243,22 @@ def test_warm_start_of_a_repeated_step_saves_newton_iterations(mesh):
     assert res[True][1] < res[False][1]
     u = res[False][2]
     np.testing.assert_allclose(res[True][2], u, rtol=0, atol=1e-6 * np.abs(u).max())
+
+
+def test_warm_start_serves_each_substep_of_a_repeated_window(mesh):
+    """With subcycling a window is several structure steps; each keeps its own warm start."""
+    s = make(mesh, "nonlinear")
+    tip_traction(s, 2.0e5, T_)
+    for _ in range(3):
+        s.advance()
+    st = s.save_state()
+    its = []
+    for rep in range(3):                          # the window repeated, two sub-steps each
+        if rep:
+            s.load_state(st)
+        tip_traction(s, 2.0e5 * (1.0 + 0.01 * rep), T_)
+        for _ in range(2):
+            s.advance()
+            its.append(s.newton_its_last)
+    print(its)
+    assert its[2] < its[0] and its[3] < its[1] and its[4] < its[0] and its[5] < its[1]

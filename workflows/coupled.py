@@ -43,6 +43,7 @@ import os
 import sys
 import time
 import traceback
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
@@ -673,6 +674,11 @@ def run_fluid_side(wf: Workflow, sections: dict, setup: SceneSetup, out: RunOutp
         "scene_info": setup.info,
         "warnings": list(solver.warnings),
     }
+    if ccfg.watch_points and not uses_solid:
+        msg = ("coupling.watch_points ignored: --coupling none runs no structure (no "
+               "watchpoints.csv); use one-way or a two-way scheme")
+        warnings.warn(msg, RuntimeWarning)
+        summary["warnings"].append(msg)
     stats = out.path(STRUCTURE_STATS)
     if uses_solid and Path(stats).is_file():
         try:
