@@ -355,7 +355,7 @@ class SerialImplicit(Scheme):
     an error e in it with a pressure ~ rho L e/dt: against |u| an error tol |u| in the wall's
     place gives a pressure error that grows as 1/dt^2. Measured on the elastic gate's first
     0.06 s (dt = 2e-4, the summary's ``force_change_rms``): the step-to-step change of the gate
-    force was 27.5 N/m rms (value, 1e-4; the force dropped to 0 N/m on some steps), 2.7 N/m
+    force was 27.9 N/m rms (value, 1e-4; the force dropped to 0 N/m on some steps), 2.7 N/m
     (increment, 1e-3) and 1.8 N/m (increment, 1e-4), on a 25 N/m mean force.
 
     The first guess of a window is the last accepted displacement moved on by the last window's
