@@ -28,7 +28,7 @@ class CouplingConfig:
     initial_relaxation: float = 0.5       # omega_0 (Aitken's first omega; the constant omega)
     aitken_carry: bool = True             # Aitken: a window starts from the last window's final omega
     max_iterations: int = 20              # sub-iterations per window (serial-implicit)
-    convergence: float = 1e-4             # relative L2 of the displacement update
+    convergence: float = 1e-3             # relative L2 of the last correction (see convergence_measure)
     convergence_measure: Literal["increment", "value"] = "increment"   # relative to |u - u_n| or |u|
     time_windows_reused: int = 8          # IQN-ILS: windows whose secant pairs are reused
     extrapolation_order: int = 1          # serial-implicit first guess: 0 u_n, 1 u_n + dt/dt_{n-1} (u_n - u_{n-1})

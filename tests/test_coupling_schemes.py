@@ -36,7 +36,8 @@ def cfg(**kw):
 
 def test_config_defaults_and_hyphenated_keys():
     c = CouplingConfig()
-    assert (c.acceleration, c.initial_relaxation, c.max_iterations, c.convergence) == ("aitken", 0.5, 20, 1e-4)
+    assert (c.acceleration, c.initial_relaxation, c.max_iterations, c.convergence) == ("aitken", 0.5, 20, 1e-3)
+    assert (c.convergence_measure, c.extrapolation_order, c.aitken_carry) == ("increment", 1, True)
     assert (c.window, c.subcycle, c.transport, c.solid_ranks, c.peer_timeout_s, c.interface_tolerance) \
         == (1, 1, "inprocess", 1, 10.0, 1.0)
     c = load_config({"scheme": "serial-explicit", "max-iterations": 7, "on-no-convergence": "continue",
