@@ -480,3 +480,22 @@ def test_watch_points_interpolate_a_linear_field_between_nodes():
         WatchPoints({"a": [0.31, 0.05]}, nodes, facets, tolerance=1e-3)
     with pytest.raises(ConfigError, match="expected a table name = "):
         load_config({"watch-points": [0.1, 0.0]})
+
+
+def test_extrapolation_scales_with_a_changed_window_dt():
+    """A fluid that halves its step (next_dt): the extrapolated guess takes half the last
+    window's increment, so the window after the change starts as close as the others."""
+    class Adaptive(AnalyticFluid):
+        def next_dt(self):
+            return 1e-3 if self.t < 0.05 - 1e-12 else 5e-4
+
+    nodes, facets = wall(m=6)
+    fl = Adaptive(nodes.copy(), lambda t, p: np.c_[np.sin(50 * t) + 0 * p[:, 0], 0 * p[:, 0]],
+                  added_mass=4.0, dt=1e-3)
+    so = SpringSolid(nodes, facets, mass=1.0, stiffness=1e3)
+    s = make_scheme(cfg(scheme="serial-implicit", convergence=1e-8, **{"max-iterations": 100}), fl, so)
+    s.run(windows=70)
+    assert s.dt_changes == 1 and s.window_dt == 5e-4
+    first = [log[0] for log in s.iteration_log]
+    k = next(i for i, r in enumerate(s.reports) if r.t > 0.05 + 1e-12)   # the first halved window
+    assert first[k] <= 3.0 * float(np.median(first[2:k]))
