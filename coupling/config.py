@@ -31,7 +31,7 @@ class CouplingConfig:
     convergence: float = 1e-3             # relative L2 of the last correction (see convergence_measure)
     convergence_measure: Literal["increment", "value"] = "increment"   # relative to |u - u_n| or |u|
     time_windows_reused: int = 8          # IQN-ILS: windows whose secant pairs are reused
-    extrapolation_order: int = 1          # serial-implicit first guess: 0 u_n, 1 u_n + dt/dt_{n-1} (u_n - u_{n-1})
+    extrapolation_order: int = 2          # serial-implicit first guess: 0 u_n, 1 linear, 2 quadratic in the last increments
     #                                       (aitken/constant/none; iqn-ils always starts from u_n + dt v_n)
     on_no_convergence: Literal["stop", "continue"] = "stop"
     window: int = 1                       # fluid steps per coupling window
@@ -52,9 +52,10 @@ class CouplingConfig:
             raise ConfigError(f"coupling.initial_relaxation: {self.initial_relaxation} must be in (0, 1]")
         if self.max_iterations < 1:
             raise ConfigError(f"coupling.max_iterations: {self.max_iterations} must be >= 1")
-        if self.extrapolation_order not in (0, 1):
+        if self.extrapolation_order not in (0, 1, 2):
             raise ConfigError(f"coupling.extrapolation_order: {self.extrapolation_order!r}; allowed "
-                              "values: 0 (the last accepted displacement), 1 (linear extrapolation)")
+                              "values: 0 (the last accepted displacement), 1 (linear extrapolation), "
+                              "2 (quadratic)")
         if self.time_windows_reused < 0:
             raise ConfigError(f"coupling.time_windows_reused: {self.time_windows_reused} must be >= 0")
         if not (0.0 < self.convergence < 1.0):

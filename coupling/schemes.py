@@ -358,12 +358,14 @@ class SerialImplicit(Scheme):
     force was 27.9 N/m rms (value, 1e-4; the force dropped to 0 N/m on some steps), 2.7 N/m
     (increment, 1e-3) and 1.8 N/m (increment, 1e-4), on a 25 N/m mean force.
 
-    The first guess of a window is the last accepted displacement moved on by the last window's
-    increment (``extrapolation_order = 1``, preCICE's first-order extrapolation, scaled to the
-    window's dt; 0: the last accepted displacement), and Aitken's first omega is the last
-    window's final one (``aitken_carry``; Kuettler & Wall 2008). On the gate's first 0.05 s,
-    9.5 sub-iterations per window became 4.5 with the extrapolation and 3.7 with both (measured
-    with the value measure at 1e-4; over the whole 0.4 s, 5.1 became 2.3).
+    The first guess of a window extrapolates the accepted displacements (``extrapolation_order``:
+    0 the last one; 1 moved on by the last window's increment, preCICE's first order; 2, the
+    default, quadratic: the rate of the last two windows' increments and its change, all scaled
+    to the window's dt), and Aitken's first omega is the last window's final one
+    (``aitken_carry``; Kuettler & Wall 2008). On the gate's first 0.05 s, 9.5 sub-iterations per
+    window became 4.5 with the first-order extrapolation and 3.7 with the carried omega too
+    (measured with the value measure at 1e-4); with the increment measure at 1e-3 over 0.06 s,
+    5.2 (first order) became 2.7 (second order).
 
     Accelerations, on the fixed point u = H(x) (x the displacement guess, H one fluid + solid
     solve, r = H(x) - x):
@@ -393,6 +395,7 @@ class SerialImplicit(Scheme):
         self.iteration_log: list[list[float]] = []   # residuals per window
         self._iqn_history: list[tuple[list, list]] = []   # (V columns, W columns) per window
         self._du_last, self._dt_last = None, None     # the last window's increment (extrapolation)
+        self._du_prev, self._dt_prev = None, None     # the one before (second order)
         self._omega_last = None                       # the last window's final Aitken omega
 
     def _iqn_update(self, r, u, V_new, W_new):
@@ -426,10 +429,17 @@ class SerialImplicit(Scheme):
         ug, vg = self.u.copy(), self.v.copy()    # guess: the last accepted values
         if cfg.acceleration == "iqn-ils":        # ... moved on at their velocity (consistent
             ug = ug + self.window_dt * vg        # with vg(ug) below: vg = v0 here)
-        elif cfg.extrapolation_order == 1 and self._du_last is not None:
+        elif cfg.extrapolation_order >= 1 and self._du_last is not None:
             # ... moved on by the last window's increment (preCICE's first-order extrapolation,
-            # on displacements alone: Newmark's v carries a period-2 mode), scaled to this dt
-            ug = ug + (self.window_dt / self._dt_last) * self._du_last
+            # on displacements alone: Newmark's v carries a period-2 mode), scaled to this dt;
+            # second order adds the change of that rate over the last two windows
+            dt, v1 = self.window_dt, self._du_last / self._dt_last
+            if cfg.extrapolation_order == 2 and self._du_prev is not None:
+                v0 = self._du_prev / self._dt_prev
+                acc = (v1 - v0) / (0.5 * (self._dt_last + self._dt_prev))
+                ug = ug + dt * (v1 + 0.5 * (dt + self._dt_last) * acc)
+            else:
+                ug = ug + dt * v1
         r_old, omega = None, cfg.initial_relaxation
         u_old = None
         V_new, W_new = [], []
@@ -508,6 +518,7 @@ class SerialImplicit(Scheme):
             if V_new:
                 self._iqn_history.append((V_new, W_new))
             del self._iqn_history[:-cfg.time_windows_reused]
+        self._du_prev, self._dt_prev = self._du_last, self._dt_last
         self._du_last, self._dt_last = u - u0, self.window_dt
         if math.isfinite(omega) and k > 1:
             self._omega_last = omega

@@ -37,7 +37,7 @@ def cfg(**kw):
 def test_config_defaults_and_hyphenated_keys():
     c = CouplingConfig()
     assert (c.acceleration, c.initial_relaxation, c.max_iterations, c.convergence) == ("aitken", 0.5, 20, 1e-3)
-    assert (c.convergence_measure, c.extrapolation_order, c.aitken_carry) == ("increment", 1, True)
+    assert (c.convergence_measure, c.extrapolation_order, c.aitken_carry) == ("increment", 2, True)
     assert (c.window, c.subcycle, c.transport, c.solid_ranks, c.peer_timeout_s, c.interface_tolerance) \
         == (1, 1, "inprocess", 1, 10.0, 1.0)
     c = load_config({"scheme": "serial-explicit", "max-iterations": 7, "on-no-convergence": "continue",
@@ -185,9 +185,9 @@ def test_implicit_wall_velocity_is_the_velocity_of_the_wall_displacement():
     M = NearestSurfaceMap(nodes, facets, pts)
     for wv in ("displacement", "structure"):
         fl = AnalyticFluid(pts, hydro, dt=1e-3)
-        s = make_scheme(cfg(scheme="serial-implicit", rotate_layers=False, wall_velocity=wv), fl,
-                        PrescribedSolid(nodes, facets, motion))
-        s.run(windows=4)                   # a prescribed motion: converged at the 2nd iteration
+        s = make_scheme(cfg(scheme="serial-implicit", rotate_layers=False, wall_velocity=wv,
+                            convergence=1e-12), fl, PrescribedSolid(nodes, facets, motion))
+        s.run(windows=4)                   # a prescribed motion: the fixed point is exact
         u3, _ = motion(3e-3, nodes)
         u4, v4 = motion(4e-3, nodes)
         want = (M.consistent(u4) - M.consistent(u3)) / 1e-3 if wv == "displacement" else M.consistent(v4)
@@ -230,10 +230,10 @@ def test_added_mass_explicit_unstable_implicit_converges_aitken_faster():
 def test_extrapolated_guess_and_carried_aitken_omega_save_iterations():
     """The first guess of a window u_n + (u_n - u_{n-1}) (extrapolation_order = 1) starts
     ~10x closer than u_n (measured: median first residual 0.096 of the window's increment
-    against 1.0), and Aitken's omega carried over from the last window (aitken_carry) needs no
+    against 1.0; the quadratic extrapolation_order = 2, the default, 0.0032), and Aitken's omega carried over from the last window (aitken_carry) needs no
     warm-up: 2.01 iterations per window against 3.0 (measured), the same converged answer."""
     runs = {}
-    for ex, carry in ((0, False), (1, False), (0, True), (1, True)):
+    for ex, carry in ((0, False), (1, False), (0, True), (1, True), (2, True)):
         fl, so = added_mass_case()
         s = make_scheme(cfg(scheme="serial-implicit", convergence=1e-8, extrapolation_order=ex,
                             aitken_carry=carry, **{"max-iterations": 100}), fl, so)
@@ -243,10 +243,11 @@ def test_extrapolated_guess_and_carried_aitken_omega_save_iterations():
     ref = runs[0, False]
     assert ref[0] >= 2.9 and runs[0, True][0] <= 2.1 and runs[1, True][0] <= 2.1
     assert runs[1, False][1] < 0.2 * ref[1] and runs[1, True][1] < 0.2 * runs[0, True][1]
+    assert runs[2, True][1] < 0.1 * runs[1, True][1]    # quadratic (the default): 3.2e-3
     for r in runs.values():
         np.testing.assert_allclose(r[2], ref[2], rtol=0, atol=1e-6 * np.abs(ref[2]).max())
     with pytest.raises(ConfigError, match="extrapolation_order"):
-        load_config({"extrapolation-order": 2})
+        load_config({"extrapolation-order": 3})
 
 
 def test_increment_convergence_measure_converges_the_wall_velocity():
@@ -482,7 +483,8 @@ def test_watch_points_interpolate_a_linear_field_between_nodes():
         load_config({"watch-points": [0.1, 0.0]})
 
 
-def test_extrapolation_scales_with_a_changed_window_dt():
+@pytest.mark.parametrize("order", [1, 2])
+def test_extrapolation_scales_with_a_changed_window_dt(order):
     """A fluid that halves its step (next_dt): the extrapolated guess takes half the last
     window's increment, so the window after the change starts as close as the others."""
     class Adaptive(AnalyticFluid):
@@ -493,7 +495,8 @@ def test_extrapolation_scales_with_a_changed_window_dt():
     fl = Adaptive(nodes.copy(), lambda t, p: np.c_[np.sin(50 * t) + 0 * p[:, 0], 0 * p[:, 0]],
                   added_mass=4.0, dt=1e-3)
     so = SpringSolid(nodes, facets, mass=1.0, stiffness=1e3)
-    s = make_scheme(cfg(scheme="serial-implicit", convergence=1e-8, **{"max-iterations": 100}), fl, so)
+    s = make_scheme(cfg(scheme="serial-implicit", convergence=1e-8, extrapolation_order=order,
+                        **{"max-iterations": 100}), fl, so)
     s.run(windows=70)
     assert s.dt_changes == 1 and s.window_dt == 5e-4
     first = [log[0] for log in s.iteration_log]

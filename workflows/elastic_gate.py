@@ -39,9 +39,9 @@ wetted face), ``probes.csv`` (gauges on the wetted face: ``scene.gauge_heights``
 Status (measured, see README): with the default St Venant-Kirchhoff gate
 (``structure.kinematics = "nonlinear"``, generalized-alpha with rho_inf = 0.8) and the implicit
 coupling converged against each window's move (``coupling.convergence_measure = "increment"``,
-1e-3) the run reaches 0.4 s (50 ms/step, 5.1 sub-iterations); the free end peaks at
-ux = 36.4 mm, uy = +8.7 mm at t = 0.108 s and is at 22.0 mm at 0.25 s, the same within 0.4 mm
-at dt = 4e-4 and 1e-4 up to 0.25 s (``scripts/gate_dt_study.py``). With the old measure against
+1e-3) the run reaches 0.4 s (38 ms/step, 3.6 sub-iterations); the free end peaks at
+ux = 36.4 mm, uy = +8.7 mm at t = 0.109 s and is at 22.2 mm at 0.25 s, the same within 0.2 mm
+at dt = 4e-4 and 1e-4 (``scripts/gate_dt_study.py``). With the old measure against
 |u| the force on the gate jumped from step to step (the pressure answers an error in the wall's
 velocity as 1/dt) and the answer moved with dt (36.4 / 40.1 mm at 4e-4 / 2e-4, divergence at
 1e-4). Newmark (rho_inf = 1) agrees up to 0.25 s, then lets a step-to-step oscillation grow at
