@@ -356,7 +356,8 @@ class SerialImplicit(Scheme):
     place gives a pressure error that grows as 1/dt^2. Measured on the elastic gate's first
     0.06 s (dt = 2e-4, the summary's ``force_change_rms``): the step-to-step change of the gate
     force was 27.9 N/m rms (value, 1e-4; the force dropped to 0 N/m on some steps), 2.7 N/m
-    (increment, 1e-3) and 1.8 N/m (increment, 1e-4), on a 25 N/m mean force.
+    (increment, 1e-3) and 1.8 N/m (increment, 1e-4), on a 25 N/m mean force (first-order guess;
+    with the second-order default at 1e-3, 2.2 N/m).
 
     The first guess of a window extrapolates the accepted displacements (``extrapolation_order``:
     0 the last one; 1 moved on by the last window's increment, preCICE's first order; 2, the
