@@ -350,9 +350,6 @@ class WatchPoints:
         self.dim = dim
         self.peak = np.zeros(len(P))
 
-    def __len__(self) -> int:
-        return len(self.names)
-
     def columns(self) -> list[str]:
         """CSV columns after ``t``: ``<name>_ux, <name>_uy(, <name>_uz)`` per point."""
         return [f"{n}_u{c}" for n in self.names for c in "xyz"[:self.dim]]

@@ -434,13 +434,13 @@ class SerialImplicit(Scheme):
             # ... moved on by the last window's increment (preCICE's first-order extrapolation,
             # on displacements alone: Newmark's v carries a period-2 mode), scaled to this dt;
             # second order adds the change of that rate over the last two windows
-            dt, v1 = self.window_dt, self._du_last / self._dt_last
+            dt, rate = self.window_dt, self._du_last / self._dt_last
             if cfg.extrapolation_order == 2 and self._du_prev is not None:
-                v0 = self._du_prev / self._dt_prev
-                acc = (v1 - v0) / (0.5 * (self._dt_last + self._dt_prev))
-                ug = ug + dt * (v1 + 0.5 * (dt + self._dt_last) * acc)
+                rate_prev = self._du_prev / self._dt_prev
+                acc = (rate - rate_prev) / (0.5 * (self._dt_last + self._dt_prev))
+                ug = ug + dt * (rate + 0.5 * (dt + self._dt_last) * acc)
             else:
-                ug = ug + dt * v1
+                ug = ug + dt * rate
         r_old, omega = None, cfg.initial_relaxation
         u_old = None
         V_new, W_new = [], []

@@ -91,11 +91,11 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from meshes.names import CLAMPED, INTERFACE
-
-_WARM_KEEP = 8   # Newton warm start: the last steps remembered (the sub-steps of a subcycled window)
 from structure.config import StructureConfig, StructureDivergence, check_dt, time_parameters
 from structure.mesh import MeshError, read_mesh
 from workflows.config import ConfigError
+
+_WARM_KEEP = 8   # Newton warm start: the last steps remembered (the sub-steps of a subcycled window)
 
 _PREFIX_COUNT: dict[str, int] = {}
 _NEWTON_STOL = 1e-10        # Newton also stops when the last increment |du| <= _NEWTON_STOL |u|
@@ -675,6 +675,10 @@ class ElasticSolver:
             r_prev = rn
             it += 1
 
+    def _agree(self, flag) -> bool:
+        """``flag`` on every rank (a collective AND; no message in one process)."""
+        return bool(flag) if self.comm.size == 1 else self.comm.allreduce(bool(flag), op=MPI.LAND)
+
     def _advance_nonlinear(self) -> None:
         """One step of the generalized-alpha / Newmark scheme with f_int(u) by Newton."""
         dt = self.dt
@@ -698,7 +702,7 @@ class ElasticSolver:
         hit = self._warm.get(self.step) if self.cfg.newton_warm_start else None
         if hit is not None and hit[0] != dt:
             hit = None
-        if self.comm.allreduce(hit is not None, op=MPI.LAND):
+        if self._agree(hit is not None):
             u.axpy(1.0, hit[1])                     # u = u_n + du_last
         else:
             hit = None
@@ -722,7 +726,7 @@ class ElasticSolver:
         have_J = (self.cfg.newton == "modified" and key is not None and key[0] == dt
                   and np.array_equal(key[1], u_old.array) and np.array_equal(key[2], v.array))
         # a collective decision: a rank re-assembling J alone would hang the others
-        have_J = self.comm.allreduce(bool(have_J), op=MPI.LAND)
+        have_J = self._agree(have_J)
         ok, its, rn, r0 = self._newton(u, residual, lambda: self._assemble_J(1.0 - af, self._D, self.ksp),
                                        self.ksp, scale=b.norm(), have_J=have_J)
         self._J_key = (None if self._J_refreshed or self.cfg.newton == "full"
@@ -731,12 +735,15 @@ class ElasticSolver:
         self.newton_its_total += its
         self.newton_residual_last = rn
         if ok and self.cfg.newton_warm_start:
-            du = u.copy()
+            # (re)insert this step's increment as the newest entry, in the vector of its old entry
+            # or of the oldest one evicted: no PETSc vector is created once the table is full
+            old = self._warm.pop(self.step, None)
+            if old is None and len(self._warm) >= _WARM_KEEP:
+                old = self._warm.pop(next(iter(self._warm)))
+            du = old[1] if old is not None else u.duplicate()
+            u.copy(du)
             du.axpy(-1.0, u_old)
-            self._warm.pop(self.step, None)         # (re)insert: the newest last
             self._warm[self.step] = (dt, du)
-            while len(self._warm) > _WARM_KEEP:
-                self._warm.pop(next(iter(self._warm)))
         if not ok:
             u_old.copy(u)                           # leave the state at t_n
             self._ghosts_stale = True

@@ -165,15 +165,9 @@ def resolve(wf: Workflow, args) -> dict:
         data["fluid"]["dt_mode"] = "fixed"
     if args.coupling is not None:
         data["coupling"]["scheme"] = scheme_from_cli(args.coupling)
-    # --set coupling.max-iterations=N overrides the scene's (normalised) max_iterations
-    def norm_set(item):
-        key, eq, val = str(item).partition("=")
-        parts = key.strip().split(".")
-        if len(parts) >= 2 and parts[0] == "coupling":
-            parts[1] = parts[1].replace("-", "_")   # the key, not a watch point's name below it
-            return ".".join(parts) + eq + val
-        return item
-    apply_overrides(data, [norm_set(o) for o in (args.overrides or [])])
+    # the --set values as a source of their own, normalised like the others before the merge
+    # (--set coupling.max-iterations=N overrides the scene's max_iterations)
+    data = merge(data, norm(apply_overrides({}, args.overrides)))
     data["coupling"] = normalise_keys(data.get("coupling"))
     schema = {"scene": wf.scene_cls, "fluid": FluidConfig, "structure": StructureConfig,
               "coupling": CouplingConfig, "output": OutputConfig}
