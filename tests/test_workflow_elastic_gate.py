@@ -89,3 +89,9 @@ def test_watch_points_follow_the_interface(tmp_path, capsys):
                   "--set", "coupling.watch-points.tip=[0.3, 0.02]"]
     assert elastic_gate.main(bad) == 2
     assert "'tip' at [0.3, 0.02] is 0.2 m from it" in capsys.readouterr().err
+
+
+def test_a_value_for_a_table_is_a_config_error(tmp_path, capsys):
+    """--set fluid.ppe=3 (a number where the [fluid.ppe] table goes): exit 2 naming it."""
+    assert elastic_gate.main(BASE + ["--set", "fluid.ppe=3", "--output-dir", str(tmp_path)]) == 2
+    assert "[fluid.ppe] must be a table, got 3" in capsys.readouterr().err

@@ -87,6 +87,8 @@ def from_dict(cls: type, data: Mapping[str, Any] | None, section: str = "") -> A
     Nested dataclass fields take sub-tables. Validation in ``cls.__post_init__`` should raise
     :class:`ConfigError` (a ``ValueError`` is re-raised as one, with the section named).
     """
+    if data is not None and not isinstance(data, Mapping):
+        raise ConfigError(f"[{section or cls.__name__}] must be a table, got {data!r}")
     data = dict(data or {})
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
