@@ -5,6 +5,8 @@ The solver packages are imported lazily (only when an adapter builds its solver)
 """
 from __future__ import annotations
 
+import inspect
+
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -41,6 +43,7 @@ class FluidParticipant(_SolverAdapter):
         self.solver, self.boundary = solver, boundary
         self.X0 = np.ascontiguousarray(solver.boundary_positions(boundary), dtype=np.float64).copy()
         self.N0 = None    # reference normals, read at the first rotated write
+        self._repeat_kw = None
         if self.X0.ndim != 2 or self.X0.shape[0] == 0:
             raise CouplingError(f"fluid boundary {boundary!r} has no particles")
 
@@ -57,6 +60,20 @@ class FluidParticipant(_SolverAdapter):
 
     def interface(self):
         return {"points": self.X0.copy()}
+
+    def load_state(self, s):
+        # a participant's state is restored to repeat the window just taken (a sub-iteration);
+        # a solver without the ``repeat`` hint (a duck-typed one) gets the plain call
+        if self._repeat_kw is None:
+            try:
+                params = inspect.signature(self.solver.load_state).parameters
+            except (TypeError, ValueError):
+                params = {}
+            self._repeat_kw = "repeat" in params
+        if self._repeat_kw:
+            self.solver.load_state(s, repeat=True)
+        else:
+            self.solver.load_state(s)
 
     accepts_rotation = True
 

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Literal, Optional
+from typing import Literal, Optional, Union
 
 from workflows.config import ConfigError
 
@@ -24,6 +24,9 @@ class PPEConfig:
     atol: float = 1e-9
     max_it: int = 500
     warm_start: bool = True
+    # a step repeated by an implicit coupling's sub-iteration starts from its own last p'
+    # (not the step before's): measured on the elastic gate, ~22 -> ~? CG iterations a repeat
+    warm_start_repeat: bool = True
     prefix: str = "fluid_ppe_"
 
     def __post_init__(self):
@@ -86,6 +89,11 @@ class FluidConfig:
     shifting_coeff: float = 0.5
     wall_gap: float = 0.5
     reorder_every: int = 20
+    # Verlet skin of the neighbour search, a fraction of dx (fluid.neighbors): a build reuses
+    # the last search while no particle has moved more than skin/2; bit-identical results.
+    # "auto": 0 (a search every step) until a coupling first repeats a step (implicit
+    # sub-iterations, which move only the wall, by microns), then AUTO_SKIN
+    neighbour_skin: Union[float, Literal["auto"]] = "auto"
     expected_speed: float = 0.0
     speed_limit_factor: float = 20.0
     ppe: PPEConfig = field(default_factory=PPEConfig)
@@ -119,6 +127,9 @@ class FluidConfig:
             raise ConfigError(f"fluid.shifting_coeff = {self.shifting_coeff}: must be >= 0")
         if not (0 <= self.wall_gap < 1):
             raise ConfigError(f"fluid.wall_gap = {self.wall_gap}: must be in [0, 1) (fraction of dx; 0: off)")
+        if self.neighbour_skin != "auto" and not (0 <= self.neighbour_skin <= 1):
+            raise ConfigError(f"fluid.neighbour_skin = {self.neighbour_skin!r}: must be 'auto' or "
+                              f"in [0, 1] (fraction of dx)")
         if self.reorder_every < 0:
             raise ConfigError(f"fluid.reorder_every = {self.reorder_every}: must be >= 0 (0: never)")
 

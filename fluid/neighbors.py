@@ -11,6 +11,14 @@ read each pair's data once instead of re-evaluating the kernel. Two parallel pas
 writes each row's indices into a fixed-width slab (insertion-sorted, so the PPE matrix gets
 sorted column indices), then the rows are packed into CSR with their kernel values.
 
+A *skin* (Verlet list) lets a build reuse the last search: the search then collects the
+candidates within 2h + skin, and while no particle has moved more than skin/2 since (and the
+arrays hold the same particles in the same order) every pair now within 2h is among them, so
+a later build only filters the candidates again (r_ij < 2h) and recomputes W and F. The rows
+come out the same, in the same order, as from a fresh search: the results are bit-identical
+with or without a skin. An implicit coupling's sub-iterations repeat a step from the same
+fluid positions with the wall moved by microns, and reuse the search every time.
+
 Particles are periodically *reordered* by cell (see ``cell_order``) so that neighbours are
 near in memory: the sweeps then read contiguous rows of cells.
 """
@@ -155,7 +163,69 @@ def _compact(x, h, a, kind, slab, start, nbr, W, F):
             F[s0 + k] = f
 
 
-def build(x, h, kernel_kind, alpha_value, out=None):
+@pjit
+def _max_move2(x, x_ref):
+    """max_i |x_i - x_ref_i|^2."""
+    n, dim = x.shape
+    m = np.zeros(n)
+    for i in prange(n):
+        r2 = 0.0
+        for d in range(dim):
+            t = x[i, d] - x_ref[i, d]
+            r2 += t * t
+        m[i] = r2
+    return m.max() if n else 0.0
+
+
+@pjit
+def _filter_count(x, h, slab, ccount, count):
+    """The candidates of each row (``slab[i, :ccount[i]]``) within 2h: their number."""
+    n, dim = x.shape
+    r2max = 4.0 * h * h
+    for i in prange(n):
+        m = 0
+        for k in range(ccount[i]):
+            j = slab[i, k]
+            r2 = 0.0
+            for d in range(dim):
+                t = x[i, d] - x[j, d]
+                r2 += t * t
+            if r2 < r2max:
+                m += 1
+        count[i] = m
+
+
+@pjit
+def _filter_pack(x, h, a, kind, slab, ccount, start, nbr, W, F):
+    """The CSR rows from the candidates within 2h (order kept), with W and F of each pair."""
+    n, dim = x.shape
+    r2max = 4.0 * h * h
+    for i in prange(n):
+        s = start[i]
+        for k in range(ccount[i]):
+            j = slab[i, k]
+            r2 = 0.0
+            for d in range(dim):
+                t = x[i, d] - x[j, d]
+                r2 += t * t
+            if r2 < r2max:
+                w, f = w_and_f(kind, math.sqrt(r2), h, a)
+                nbr[s] = j
+                W[s] = w
+                F[s] = f
+                s += 1
+
+
+def _csr_arrays(out, npair):
+    if out.get("nbr") is None or out["nbr"].shape[0] < npair:
+        size = int(npair * 1.1) + 16             # grows rarely: the pair count drifts slowly
+        out["nbr"] = np.empty(size, np.int32)
+        out["W"] = np.empty(size)
+        out["F"] = np.empty(size)
+    return out["nbr"], out["W"], out["F"]
+
+
+def build(x, h, kernel_kind, alpha_value, out=None, skin=0.0, ids=None):
     """Neighbour pairs of all particles within 2h.
 
     Returns ``(start, nbr, W, F)``: CSR row pointers (n+1,), neighbour indices (int32, each row
@@ -164,14 +234,57 @@ def build(x, h, kernel_kind, alpha_value, out=None):
     writes each row's indices into a slab of ``cap`` columns (cap: the largest count seen so
     far plus a margin; a row that overflows grows it and repeats the pass), a second pass packs
     them into CSR with their kernel values (the search's distance tests are not repeated).
+
+    ``skin`` > 0 (a length; needs ``out`` and ``ids``, the particles' identities, to tell that
+    the arrays still hold the same particles): the search collects the candidates within
+    2h + skin and later builds reuse it while no particle has moved more than skin/2; the
+    result is the same either way. ``out["searches"]`` and ``out["reuses"]`` count both kinds.
     """
-    n = x.shape[0]
-    cell = 2.0 * h
-    lo, ncell, cid, cell_start, order = cell_sort(x, cell)
     if out is None:
         out = {}
-    count = np.empty(n, np.int64)
+    n = x.shape[0]
+    if skin > 0.0 and ids is not None:
+        ref = out.get("x_ref")
+        if (ref is not None and ref.shape == x.shape and out.get("skin") == skin
+                and out.get("h") == h and np.array_equal(out["ids_ref"], ids)
+                and _max_move2(x, ref) <= 0.25 * skin * skin):
+            out["reuses"] = out.get("reuses", 0) + 1
+            return _filter(x, h, kernel_kind, alpha_value, out, n)
+        _search_slab(x, h + 0.5 * skin, kernel_kind, out, n)
+        out["x_ref"], out["ids_ref"] = x.copy(), np.array(ids, copy=True)
+        out["skin"], out["h"] = skin, h
+        out["ccount"] = out.pop("count")
+        return _filter(x, h, kernel_kind, alpha_value, out, n)
+    out.pop("x_ref", None)
+    count = _search_slab(x, h, kernel_kind, out, n)
     start = np.zeros(n + 1, np.int64)
+    np.cumsum(count, out=start[1:])
+    npair = int(start[-1])
+    nbr, W, F = _csr_arrays(out, npair)
+    _compact(x, h, alpha_value, kernel_kind, out["slab"], start, nbr, W, F)
+    return start, nbr[:npair], W[:npair], F[:npair]
+
+
+def _filter(x, h, kernel_kind, alpha_value, out, n):
+    """CSR rows within 2h from the candidate slab of the last search."""
+    ccount = out["ccount"]
+    count = np.empty(n, np.int64)
+    _filter_count(x, h, out["slab"], ccount, count)
+    start = np.zeros(n + 1, np.int64)
+    np.cumsum(count, out=start[1:])
+    npair = int(start[-1])
+    nbr, W, F = _csr_arrays(out, npair)
+    _filter_pack(x, h, alpha_value, kernel_kind, out["slab"], ccount, start, nbr, W, F)
+    return start, nbr[:npair], W[:npair], F[:npair]
+
+
+def _search_slab(x, h, kernel_kind, out, n):
+    """Pass 1 into ``out["slab"]`` (grown until every row fits); returns the counts (also
+    ``out["count"]``)."""
+    out["searches"] = out.get("searches", 0) + 1
+    cell = 2.0 * h
+    lo, ncell, cid, cell_start, order = cell_sort(x, cell)
+    count = np.empty(n, np.int64)
     cap = out.get("cap", 32 if x.shape[1] == 2 else 96)
     while True:
         slab = out.get("slab")
@@ -186,13 +299,5 @@ def build(x, h, kernel_kind, alpha_value, out=None):
         out["cap"] = cap
         out["slab"] = None
     out["cap"] = cap
-    np.cumsum(count, out=start[1:])
-    npair = int(start[-1])
-    if out.get("nbr") is None or out["nbr"].shape[0] < npair:
-        size = int(npair * 1.1) + 16             # grows rarely: the pair count drifts slowly
-        out["nbr"] = np.empty(size, np.int32)
-        out["W"] = np.empty(size)
-        out["F"] = np.empty(size)
-    nbr, W, F = out["nbr"], out["W"], out["F"]
-    _compact(x, h, alpha_value, kernel_kind, slab, start, nbr, W, F)
-    return start, nbr[:npair], W[:npair], F[:npair]
+    out["count"] = count
+    return count

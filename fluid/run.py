@@ -98,6 +98,8 @@ def run(solver, outputs=None, t_end=1.0, max_steps=None, sample_every=1, snapsho
         ms_per_step=(1e3 * loop_wall / timed_steps) if timed_steps else None,
         phases_ms_per_step=phases,
         ppe_iterations_mean=(solver.ppe_iterations / steps) if steps else 0,
+        neighbour_searches=solver.neighbour_builds["searches"],
+        neighbour_reuses=solver.neighbour_builds["reuses"],
         particle_steps_per_s=(solver.n_particles * timed_steps / loop_wall) if loop_wall else None,
         warnings=list(solver.warnings),
     )

@@ -63,6 +63,7 @@ class FluidState:
 
 
 class SPHSolver:
+    PPE_HINTS = 8
     PER_PARTICLE = ("x", "v", "p", "pc", "kind", "tag", "area", "normal", "pid", "v_prev")
 
     def __init__(self, cfg: FluidConfig, scene: dict, domain=None):
@@ -112,11 +113,15 @@ class SPHSolver:
         self._warned = set()
         self.timings = {k: 0.0 for k in PHASES}
         self.ppe_iterations = 0
+        self.ppe_solves = 0
         self.last_ppe_iterations = 0
         self._pairs = {}
         self._buffers: dict[str, np.ndarray] = {}
         self._bidx: dict[str, np.ndarray] = {}
         self._ksp = None      # made at the first solve, when the PPE size is known
+        self._ppe_hints = {}  # step n -> (dt, p' by particle id) of the last steps solved
+        self._n_ids = n
+        self._repeated = False
         self.n_surface = 0
         self._check_dt_limits(cfg.expected_speed)
         self._refresh_neighbours()
@@ -196,9 +201,18 @@ class SPHSolver:
                            f"(speed scale {speed:.3g} m/s, h = {self.h:.3g} m)")
 
     # --- neighbours and reordering ----------------------------------------------------------
+    #: the skin ``neighbour_skin = "auto"`` takes once steps are repeated (fraction of dx)
+    AUTO_SKIN = 0.1
+
+    def _skin(self) -> float:
+        s = self.cfg.neighbour_skin
+        if s == "auto":
+            s = self.AUTO_SKIN if self._repeated else 0.0
+        return s * self.dx
+
     def _refresh_neighbours(self):
         self.start, self.nbr, self.W, self.F = neighbors.build(
-            self.x, self.h, self.kernel, self.alpha, self._pairs)
+            self.x, self.h, self.kernel, self.alpha, self._pairs, skin=self._skin(), ids=self.pid)
 
     def _reorder(self):
         order = neighbors.cell_order(self.x, 2.0 * self.h)
@@ -273,11 +287,20 @@ class SPHSolver:
         return FluidState({k: getattr(self, k).copy() for k in self.PER_PARTICLE},
                           self.t, self.step_count, self.dt, self.removed)
 
-    def load_state(self, s: FluidState) -> None:
+    def load_state(self, s: FluidState, repeat: bool = False) -> None:
+        """Restore a saved state. The continuation is bit-identical to the first run from it,
+        unless ``repeat``: the caller (an implicit coupling's sub-iteration) is repeating the
+        steps just taken, with a slightly moved wall, and each repeated PPE solve starts from
+        the last solution of the same step (``fluid.ppe.warm_start_repeat``) instead of the
+        step before's: the same answer to the solver's tolerance in fewer iterations."""
         for k, a in s.arrays.items():
             setattr(self, k, a.copy())
         self.t, self.step_count, self.dt, self.removed = s.t, s.step, s.dt, s.removed
         self._bidx.clear()
+        if not repeat:
+            self._ppe_hints.clear()
+        else:
+            self._repeated = True   # neighbour_skin "auto": searches from now on keep a skin
         # the pair lists are rebuilt (and the wall pressure recomputed) at the start of the next
         # step, the only place that reads them; p already holds the saved wall pressures
 
@@ -386,7 +409,13 @@ class SPHSolver:
         pc[fs] = self._surface_pressure(fs, gradC) - self.p[fs]
         if nrow:
             rows = row_of >= 0
-            sol = np.ascontiguousarray(self.pc[rows]) if cfg.ppe.warm_start else np.zeros(nrow)
+            hint = self._ppe_hints.get(self.step_count) if cfg.ppe.warm_start_repeat else None
+            if not cfg.ppe.warm_start:
+                sol = np.zeros(nrow)
+            elif hint is not None and hint[0] == dt:
+                sol = np.ascontiguousarray(hint[1][self.pid[rows]])   # a repeated step
+            else:
+                sol = np.ascontiguousarray(self.pc[rows])
             A = PETSc.Mat().createAIJWithArrays((nrow, nrow), (indptr, indices, data),
                                                comm=PETSc.COMM_SELF)
             bv = PETSc.Vec().createWithArray(b, comm=PETSc.COMM_SELF)
@@ -421,6 +450,7 @@ class SPHSolver:
                 resid = self._ksp.getResidualNorm()
             self.last_ppe_iterations = its
             self.ppe_iterations += its
+            self.ppe_solves += 1
             A.destroy(); bv.destroy(); xv.destroy()
             if reason < 0:
                 raise FluidDivergence(
@@ -428,6 +458,8 @@ class SPHSolver:
                     f"KSP reason {reason} after {its} iterations "
                     f"(residual {resid:.3g}, {nrow} unknowns)")
             pc[rows] = sol
+            if cfg.ppe.warm_start and cfg.ppe.warm_start_repeat:
+                self._keep_hint(dt, pc)
         t4 = time.perf_counter()
         tm["ppe_solve"] += t4 - t3
 
@@ -459,6 +491,17 @@ class SPHSolver:
         self._update_wall_pressure()
         self._remove_escaped()
         tm["corrector"] += time.perf_counter() - t4
+
+    def _keep_hint(self, dt, pc):
+        """Remember this step's p' (by particle id, so a reorder does not scramble it) for a
+        repeat of the step; the last ``PPE_HINTS`` steps are kept (a coupling window's
+        sub-steps), their arrays reused."""
+        old = self._ppe_hints.pop(self.step_count, None)
+        if old is None and len(self._ppe_hints) >= self.PPE_HINTS:
+            old = self._ppe_hints.pop(next(iter(self._ppe_hints)))
+        by_id = old[1] if old is not None else np.zeros(self._n_ids)
+        by_id[self.pid] = pc
+        self._ppe_hints[self.step_count] = (dt, by_id)
 
     def _surface_pressure(self, fs, gradC):
         """Dirichlet value at free-surface particles. ``"zero"``: p = 0 at the particle.
@@ -492,6 +535,12 @@ class SPHSolver:
         pts = np.ascontiguousarray(np.asarray(points, float).reshape(-1, self.dim))
         return sph.shepard(pts, self.x, self.p, self.kind, self.h, self.kernel, self.alpha,
                            self.V, 0.25)
+
+    @property
+    def neighbour_builds(self) -> dict:
+        """How many neighbour builds searched the cells and how many reused the last search
+        (the skin)."""
+        return {"searches": self._pairs.get("searches", 0), "reuses": self._pairs.get("reuses", 0)}
 
     @property
     def n_particles(self) -> int:

@@ -49,6 +49,33 @@ def test_neighbours_match_brute_force(dim):
     assert np.allclose(W[start[i]:start[i + 1]], [kernels.w_and_f(0, ri, h, a)[0] for ri in r])
 
 
+def test_neighbour_skin_reuses_the_search_and_gives_the_same_pairs():
+    """A Verlet skin: a build after moves of under skin/2 reuses the last search (filtering its
+    candidates again) and returns exactly what a fresh search returns; a larger move, or the
+    same particles in another order, searches again."""
+    rng = np.random.default_rng(3)
+    n, h = 1500, 0.03
+    x = np.ascontiguousarray(rng.random((n, 2)))
+    ids = np.arange(n)
+    a = kernels.alpha(0, h, 2)
+    skin = 0.01
+    out = {}
+    fresh = lambda y: [c.copy() for c in neighbors.build(y, h, kernels.WENDLAND, a)]
+    got = [c.copy() for c in neighbors.build(x, h, kernels.WENDLAND, a, out, skin=skin, ids=ids)]
+    assert all(np.array_equal(g, f) for g, f in zip(got, fresh(x)))
+    assert (out["searches"], out.get("reuses", 0)) == (1, 0)
+    for scale, searches, reuses in [(0.49, 1, 1), (0.49, 1, 2), (2.0, 2, 2)]:
+        d = rng.normal(size=x.shape)
+        d *= scale * skin / np.linalg.norm(d, axis=1).max()   # the largest move: scale * skin
+        y = np.ascontiguousarray(out["x_ref"] + d)
+        got = neighbors.build(y, h, kernels.WENDLAND, a, out, skin=skin, ids=ids)
+        assert all(np.array_equal(g, f) for g, f in zip(got, fresh(y)))
+        assert (out["searches"], out["reuses"]) == (searches, reuses)
+    perm = rng.permutation(n)                 # the same positions, reordered: a new search
+    neighbors.build(np.ascontiguousarray(y[perm]), h, kernels.WENDLAND, a, out, skin=skin, ids=ids[perm])
+    assert out["searches"] == 3
+
+
 def _interior(s):
     """Particles whose kernel support lies wholly inside the block (geometric test)."""
     lo, hi = s.x.min(axis=0), s.x.max(axis=0)

@@ -141,6 +141,32 @@ def test_save_load_state_bit_identical():
     assert np.array_equal(s.p, ref[2]) and np.array_equal(s.pid, ref[3]) and s.t == ref[4]
 
 
+def test_repeated_step_starts_its_ppe_from_its_own_last_solution():
+    """load_state(repeat=True), as an implicit coupling's sub-iteration calls it: the repeated
+    PPE starts from the last solution of the same step, so it needs fewer iterations and gives
+    the same pressure to the solver's tolerance; the neighbour search (skin "auto") is reused.
+    A plain load_state (no hint) repeats the first solve bit for bit."""
+    s = _tiny_solver()
+    for _ in range(20):
+        s.step()
+    st = s.save_state()
+    s.step()
+    its0, p0 = s.last_ppe_iterations, s.p.copy()
+    s.load_state(st)
+    s.step()
+    assert s.last_ppe_iterations == its0 and np.array_equal(s.p, p0)
+    s.load_state(st, repeat=True)
+    searches = s.neighbour_builds["searches"]
+    s.step()
+    assert s.last_ppe_iterations < its0
+    scale = np.abs(p0).max()
+    assert np.abs(s.p - p0).max() < 1e-3 * scale
+    s.load_state(st, repeat=True)
+    s.step()
+    assert s.neighbour_builds["reuses"] >= 1
+    assert s.neighbour_builds["searches"] == searches + 1   # the skin search, then reuse
+
+
 def test_escaped_particles_are_removed_and_counted():
     cfg = FluidConfig(dx=0.02, dt=2e-3, expected_speed=2.0)
     sb = SceneBuilder(0.02)

@@ -74,7 +74,7 @@ class GateScene:
     gate_thickness: float = 0.005
     gate_gap: float = 0.0              # free end above the bed; 0: one particle spacing dx
     mesh: str = ""                     # "" = build meshes/gate.py in the output folder
-    mesh_size: float = 0.00125
+    mesh_size: float = 0.0025          # 2 P2 elements through 5 mm (mesh study in the README)
     gauge_heights: dict = field(default_factory=lambda: {"gate_2cm": 0.02})
     t_end: float = 0.4
     max_steps: int = 0
