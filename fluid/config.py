@@ -25,7 +25,8 @@ class PPEConfig:
     max_it: int = 500
     warm_start: bool = True
     # a step repeated by an implicit coupling's sub-iteration starts from its own last p'
-    # (not the step before's): measured on the elastic gate, ~22 -> ~? CG iterations a repeat
+    # (not the step before's): the gate's first 0.04 s took 60.5 CG iterations per window
+    # against 65.8
     warm_start_repeat: bool = True
     prefix: str = "fluid_ppe_"
 

@@ -81,6 +81,8 @@ def test_lobovsky_columns(tmp_path):
     ("fluid.dx=-1", ["fluid.dx", "> 0"]),
     ("scene.depth=0", ["scene.depth"]),
     ("nosuch.key=1", ["[nosuch]", "allowed sections"]),
+    ("fluid.neighbour_skin=2", ["fluid.neighbour_skin", "'auto'"]),
+    ("fluid.neighbour_skin=\"big\"", ["fluid.neighbour_skin", "'auto'"]),
 ])
 def test_bad_config_is_an_error_before_anything_runs(tmp_path, capsys, setting, words):
     out = tmp_path / "out"

@@ -38,7 +38,10 @@ def _coerce(key: str, value: Any, typ: Any) -> Any:
                 return _coerce(key, value, a)
             except ConfigError as e:  # try the next member
                 errors.append(str(e))
-        raise ConfigError(errors[0] if errors else f"{key}: bad value {value!r}")
+        if not errors:
+            raise ConfigError(f"{key}: bad value {value!r}")
+        pre = f"{key}: "
+        raise ConfigError(pre + "; or ".join(e[len(pre):] if e.startswith(pre) else e for e in errors))
     if origin is typing.Literal:
         if value not in args:
             raise ConfigError(f"{key}: {value!r} is not allowed; allowed values: "
