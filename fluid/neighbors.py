@@ -100,11 +100,27 @@ def cell_order(x, cell):
     return cell_sort(x, cell)[4]
 
 
+@njit(inline="always")
+def _r2(xi0, xi1, xi2, x, j, dim):
+    """|x_i - x_j|^2 with x_i in scalars, summed in the order of the dimensions."""
+    t = xi0 - x[j, 0]
+    r2 = t * t
+    if dim > 1:
+        t = xi1 - x[j, 1]
+        r2 += t * t
+    if dim > 2:
+        t = xi2 - x[j, 2]
+        r2 += t * t
+    return r2
+
+
 @pjit
 def _search(x, h, kind_unused, ncell, cid, cell_start, order, cap, count, slab):
     """Pass 1: the neighbours j of each particle i (r_ij < 2h, j != i) from the 3^d cells
     around its cell, written ascending (by insertion) into ``slab[i, :cap]``; ``count[i]`` is
-    their number, also when it exceeds ``cap`` (then the caller grows ``cap`` and repeats)."""
+    their number, also when it exceeds ``cap`` (then the caller grows ``cap`` and repeats).
+    x_i is held in scalars (dim <= 3) and r^2 summed as (x_i - x_j)_0^2 + ...: a loop over a
+    run-time ``dim`` here took twice as long (2.9 against 1.4-1.9 ms at 7,800 particles)."""
     n, dim = x.shape
     r2max = 4.0 * h * h
     for i in prange(n):
@@ -112,11 +128,13 @@ def _search(x, h, kind_unused, ncell, cid, cell_start, order, cap, count, slab):
         cx = c % ncell[0]
         cy = (c // ncell[0]) % ncell[1] if dim > 1 else 0
         cz = c // (ncell[0] * ncell[1]) if dim > 2 else 0
+        z0 = max(cz - 1, 0) if dim > 2 else 0
+        z1 = min(cz + 1, ncell[2] - 1) if dim > 2 else 0
+        xi0 = x[i, 0]
+        xi1 = x[i, 1] if dim > 1 else 0.0
+        xi2 = x[i, 2] if dim > 2 else 0.0
         m = 0
-        for dz in range(-1, 2) if dim > 2 else range(0, 1):
-            kz = cz + dz
-            if kz < 0 or (dim > 2 and kz >= ncell[2]):
-                continue
+        for kz in range(z0, z1 + 1):
             for dy in range(-1, 2):
                 ky = cy + dy
                 if ky < 0 or ky >= ncell[1]:
@@ -127,13 +145,8 @@ def _search(x, h, kind_unused, ncell, cid, cell_start, order, cap, count, slab):
                 # cells kx0..kx1 of this row are contiguous in the sorted order
                 for s in range(cell_start[base + kx0], cell_start[base + kx1 + 1]):
                     j = order[s]
-                    if j == i:
-                        continue
-                    r2 = 0.0
-                    for d in range(dim):
-                        t = x[i, d] - x[j, d]
-                        r2 += t * t
-                    if r2 >= r2max:
+                    r2 = _r2(xi0, xi1, xi2, x, j, dim)
+                    if r2 >= r2max or j == i:
                         continue
                     if m < cap:
                         k = m                       # insertion keeps the row ascending
@@ -150,13 +163,13 @@ def _compact(x, h, a, kind, slab, start, nbr, W, F):
     """Pass 2: the CSR rows from the slab, with the kernel W and F = (dW/dr)/r of each pair."""
     n, dim = x.shape
     for i in prange(n):
+        xi0 = x[i, 0]
+        xi1 = x[i, 1] if dim > 1 else 0.0
+        xi2 = x[i, 2] if dim > 2 else 0.0
         s0 = start[i]
         for k in range(start[i + 1] - s0):
             j = slab[i, k]
-            r2 = 0.0
-            for d in range(dim):
-                t = x[i, d] - x[j, d]
-                r2 += t * t
+            r2 = _r2(xi0, xi1, xi2, x, j, dim)
             w, f = w_and_f(kind, math.sqrt(r2), h, a)
             nbr[s0 + k] = j
             W[s0 + k] = w
@@ -183,13 +196,13 @@ def _filter_count(x, h, slab, ccount, count):
     n, dim = x.shape
     r2max = 4.0 * h * h
     for i in prange(n):
+        xi0 = x[i, 0]
+        xi1 = x[i, 1] if dim > 1 else 0.0
+        xi2 = x[i, 2] if dim > 2 else 0.0
         m = 0
         for k in range(ccount[i]):
             j = slab[i, k]
-            r2 = 0.0
-            for d in range(dim):
-                t = x[i, d] - x[j, d]
-                r2 += t * t
+            r2 = _r2(xi0, xi1, xi2, x, j, dim)
             if r2 < r2max:
                 m += 1
         count[i] = m
@@ -201,13 +214,13 @@ def _filter_pack(x, h, a, kind, slab, ccount, start, nbr, W, F):
     n, dim = x.shape
     r2max = 4.0 * h * h
     for i in prange(n):
+        xi0 = x[i, 0]
+        xi1 = x[i, 1] if dim > 1 else 0.0
+        xi2 = x[i, 2] if dim > 2 else 0.0
         s = start[i]
         for k in range(ccount[i]):
             j = slab[i, k]
-            r2 = 0.0
-            for d in range(dim):
-                t = x[i, d] - x[j, d]
-                r2 += t * t
+            r2 = _r2(xi0, xi1, xi2, x, j, dim)
             if r2 < r2max:
                 w, f = w_and_f(kind, math.sqrt(r2), h, a)
                 nbr[s] = j

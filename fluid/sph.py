@@ -30,6 +30,9 @@ grad_i W_ij = F_ij x_ij with F = (dW/dr)/r <= 0 (``fluid.kernels``). Kinds: 0 fl
     definite. Right side: -(rho0/dt) S_i div u*_i - alpha (rho0 - rho_i)/dt^2 S_i + Dirichlet
     terms, with S_i = sum_j a_ij r_ij^2 / (2d) for the "normalised" Laplacian (1 for "seed").
 
+(In 2-D the four sweeps run as ``fluid.sph2d``'s scalar versions, bit-identical; the
+``*_nd`` kernels are the general ones.)
+
 ``corrector``  eqs. (4)-(5): u = u* - dt/rho0 grad p' (symmetric form, walls mirrored),
     p_{n+1} = p_n + p', then the move x_{n+1} = x_n + dt u_{n+1} + dr_shift, with Lind et al.'s
     (2012) Fickian shifting dr = -A h |u| dt grad C, only tangential near a free surface.
@@ -38,8 +41,29 @@ import math
 
 import numpy as np
 
+from fluid import sph2d
 from fluid.jit import njit, pjit, prange
 from fluid.kernels import w_and_f
+
+
+def predictor(x, *args):
+    """Eq. (3) and the per-particle geometry: ``sph2d.predictor`` in 2-D, else ``predictor_nd``."""
+    (sph2d.predictor if x.shape[1] == 2 else predictor_nd)(x, *args)
+
+
+def divergence(x, *args):
+    """div u* of the PPE rows: ``sph2d.divergence`` in 2-D, else ``divergence_nd``."""
+    (sph2d.divergence if x.shape[1] == 2 else divergence_nd)(x, *args)
+
+
+def ppe_fill(x, *args):
+    """The PPE rows: ``sph2d.ppe_fill`` in 2-D, else ``ppe_fill_nd``."""
+    (sph2d.ppe_fill if x.shape[1] == 2 else ppe_fill_nd)(x, *args)
+
+
+def corrector(x, *args):
+    """Eqs. (4)-(5) and the move: ``sph2d.corrector`` in 2-D, else ``corrector_nd``."""
+    (sph2d.corrector if x.shape[1] == 2 else corrector_nd)(x, *args)
 
 
 @pjit
@@ -111,7 +135,7 @@ def eddy_viscosity(x, v, kind, start, nbr, F, V, cs_dx2, out):
 
 
 @pjit
-def predictor(x, v, p, kind, start, nbr, W, F, V, rho0, nu, nu_t, eta2, g, dt, w_dx, W0, correct, gscale,
+def predictor_nd(x, v, p, kind, start, nbr, W, F, V, rho0, nu, nu_t, eta2, g, dt, w_dx, W0, correct, gscale,
               vstar, divr, L, rho, gradC):
     """Eq. (3) and the per-particle geometry (see module docstring)."""
     n, dim = x.shape
@@ -287,7 +311,7 @@ def anchor_clusters(x, kind, g, start, nbr, surface, row_of):
 
 
 @pjit
-def divergence(x, vstar, kind, row_of, start, nbr, F, L, V, form, out):
+def divergence_nd(x, vstar, kind, row_of, start, nbr, F, L, V, form, out):
     """div u*_i for the PPE rows: form 0 corrected, 1 difference, 2 printed (eq. 8); wall rows
     always take the difference form (their u* is the wall velocity)."""
     n, dim = x.shape
@@ -330,7 +354,7 @@ def ppe_count(kind, row_of, start, nbr, counts):
 
 
 @pjit
-def ppe_fill(x, p, kind, row_of, start, nbr, F, V, rho0, dt, div, rho, alpha, normalise,
+def ppe_fill_nd(x, p, kind, row_of, start, nbr, F, V, rho0, dt, div, rho, alpha, normalise,
              indptr, indices, data, b, scale):
     """Rows of the SPD system A p' = b (module docstring)."""
     n, dim = x.shape
@@ -381,7 +405,7 @@ def ppe_fill(x, p, kind, row_of, start, nbr, F, V, rho0, dt, div, rho, alpha, no
 
 
 @pjit
-def corrector(x, v, vstar, p, pc, kind, row_of, surface, start, nbr, F, L, V, rho0, dt, h, correct, gscale, clamp,
+def corrector_nd(x, v, vstar, p, pc, kind, row_of, surface, start, nbr, F, L, V, rho0, dt, h, correct, gscale, clamp,
               gradC, shift_coeff, dx, wall_gap, xnew, vnew, guarded):
     """Eq. (4)-(5) and the move; only fluid particles change here.
 

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from fluid import kernels, neighbors, sph
+from fluid import kernels, neighbors, sph, sph2d
 from fluid.config import FluidConfig
 from fluid.geometry import SceneBuilder, lattice
 from fluid.solver import SPHSolver
@@ -208,3 +208,66 @@ def test_eddy_viscosity_exact_on_shear_and_zero_on_rigid_motion():
     s.v[:, 1] = omega * s.x[:, 0]
     sph.eddy_viscosity(s.x, s.v, s.kind, s.start, s.nbr, s.F, s.V, cs_dx2, out)
     assert np.abs(out[fl]).max() < 1e-9 * cs_dx2 * omega
+
+
+@pytest.mark.parametrize("correct", [False, True])
+def test_2d_sweeps_equal_the_general_kernels_bit_for_bit(correct):
+    """fluid.sph2d (scalar 2-D sweeps) against fluid.sph's general *_nd kernels, on a dam
+    break a few steps in (walls, a free surface, moving particles, random pressures and
+    velocities, the wall-gap guard acting): every output equal bit for bit."""
+    cfg = FluidConfig(dx=0.02, dt=2e-3, expected_speed=1.0)
+    sb = SceneBuilder(0.02)
+    sb.fluid_block((0, 0), (0.2, 0.3))
+    sb.tank(0.6, 0.4, cfg.wall_layers)
+    s = SPHSolver(cfg, sb.build())
+    for _ in range(10):
+        s.step()
+    rng = np.random.default_rng(5)
+    n, V, dt = s.n_particles, s.V, 2e-3
+    x, kind, st, nb, W, F = s.x, s.kind, s.start, s.nbr, s.W, s.F
+    v = np.ascontiguousarray(s.v + rng.normal(scale=0.3, size=s.v.shape))
+    p = np.ascontiguousarray(1e3 * rng.random(n))
+    nu_t = 1e-5 * rng.random(n)
+    g = np.array([0.0, -9.81])
+
+    def run(fn, *outs):
+        res = [np.zeros_like(o) for o in outs]
+        fn(*res)
+        return res
+
+    pred = lambda f: (lambda *o: f(x, v, p, kind, st, nb, W, F, V, 1000.0, 1e-6, nu_t, 1e-6, g, dt, s.w_dx, s.W0,
+                                   correct, s.gscale, *o))
+    shapes = (np.zeros((n, 2)), np.zeros(n), np.zeros((n, 2, 2)), np.zeros(n), np.zeros((n, 2)))
+    a, b = run(pred(sph2d.predictor), *shapes), run(pred(sph.predictor_nd), *shapes)
+    assert all(np.array_equal(u, w) for u, w in zip(a, b))
+    vstar, divr, L, rho, gradC = a
+    row_of = np.full(n, -1, np.int64)
+    surface, nrow = sph.classify(kind, divr, 0.75 * 2, np.ones(n), row_of)
+    assert 0 < nrow < n and surface.any()
+    for form in (0, 1, 2):
+        d2, dn = np.zeros(n), np.zeros(n)
+        sph2d.divergence(x, vstar, kind, row_of, st, nb, F, L, V, form, d2)
+        sph.divergence_nd(x, vstar, kind, row_of, st, nb, F, L, V, form, dn)
+        assert np.array_equal(d2, dn)
+    counts = np.empty(nrow, np.int64)
+    sph.ppe_count(kind, row_of, st, nb, counts)
+    indptr = np.zeros(nrow + 1, np.int64)
+    np.cumsum(counts, out=indptr[1:])
+    for normalise in (False, True):
+        outs = []
+        for fn in (sph2d.ppe_fill, sph.ppe_fill_nd):
+            ix, da = np.empty(indptr[-1], np.int64), np.empty(indptr[-1])
+            bb, sc = np.empty(nrow), np.empty(n)
+            fn(x, p, kind, row_of, st, nb, F, V, 1000.0, dt, d2, rho, 0.05, normalise, indptr, ix, da, bb, sc)
+            outs.append((ix, da, bb, sc[row_of >= 0]))
+        assert all(np.array_equal(u, w) for u, w in zip(*outs))
+    pc = np.ascontiguousarray(100 * rng.normal(size=n))
+    outs = []
+    for fn in (sph2d.corrector, sph.corrector_nd):
+        pp, xn, vn, gd = p.copy(), np.zeros((n, 2)), np.zeros((n, 2)), np.zeros(n, np.int8)
+        # a large dt against the fast random velocities: the wall-gap guard acts
+        fn(x, v, vstar, pp, pc, kind, row_of, surface, st, nb, F, L, V, 1000.0, 0.02, s.h, correct,
+           s.gscale, True, gradC, 0.5, s.dx, 0.5, xn, vn, gd)
+        outs.append((pp, xn, vn, gd))
+    assert all(np.array_equal(u, w) for u, w in zip(*outs))
+    assert outs[0][3].sum() > 0

@@ -1,0 +1,286 @@
+r"""2-D specialisations of the heaviest sweeps of ``fluid.sph``, bit-identical to them.
+
+The general kernels loop over a run-time ``dim`` with small per-particle arrays; Numba cannot
+unroll those loops or keep the arrays in registers, and at the seed's size (7,800 particles,
+2 threads) the predictor took 2.5-3.0 ms against 0.7-1.2 ms written with scalars (x_ij = (a, b),
+M as four numbers). The maths is the same as in ``fluid.sph`` and so is the order of every
+floating-point operation: the results are equal bit for bit (``tests/test_fluid_operators.py``
+compares each with the general kernel). ``fluid.sph`` calls these when ``x.shape[1] == 2``.
+"""
+import math
+
+from fluid.jit import pjit, prange
+
+
+@pjit
+def predictor(x, v, p, kind, start, nbr, W, F, V, rho0, nu, nu_t, eta2, g, dt, w_dx, W0, correct, gscale,
+              vstar, divr, L, rho, gradC):
+    """``fluid.sph.predictor`` in 2-D."""
+    n = x.shape[0]
+    for i in prange(n):
+        if kind[i] != 0:
+            vstar[i, 0] = v[i, 0]
+            vstar[i, 1] = v[i, 1]
+            continue
+        a0 = 0.0
+        a1 = 0.0
+        p0 = 0.0
+        p1 = 0.0
+        m00 = 0.0
+        m01 = 0.0
+        m10 = 0.0
+        m11 = 0.0
+        c0 = 0.0
+        c1 = 0.0
+        dr = 0.0
+        ws = W0
+        xi0 = x[i, 0]
+        xi1 = x[i, 1]
+        vi0 = v[i, 0]
+        vi1 = v[i, 1]
+        pi = p[i]
+        nti = nu_t[i]
+        for k in range(start[i], start[i + 1]):
+            j = nbr[k]
+            f = F[k]
+            x0 = xi0 - x[j, 0]
+            x1 = xi1 - x[j, 1]
+            r2 = 0.0
+            r2 += x0 * x0
+            r2 += x1 * x1
+            pp = V * (pi + p[j]) / rho0 * f
+            nut = nti + (nu_t[j] if kind[j] == 0 else nti)
+            visc = V * (2.0 * nu + nut) * f * r2 / (r2 + eta2)
+            t = W[k] / w_dx
+            t2 = t * t
+            shift = V * f * (1.0 + 0.2 * t2 * t2)
+            p0 -= pp * x0
+            a0 += visc * (vi0 - v[j, 0])
+            c0 += shift * x0
+            m00 -= V * f * x0 * x0
+            m01 -= V * f * x0 * x1
+            p1 -= pp * x1
+            a1 += visc * (vi1 - v[j, 1])
+            c1 += shift * x1
+            m10 -= V * f * x1 * x0
+            m11 -= V * f * x1 * x1
+            dr -= V * f * r2
+            ws += W[k]
+        divr[i] = dr
+        rho[i] = rho0 * V * ws
+        det = m00 * m11 - m01 * m10
+        if abs(det) > 0.05:
+            L[i, 0, 0] = m11 / det
+            L[i, 1, 1] = m00 / det
+            L[i, 0, 1] = -m01 / det
+            L[i, 1, 0] = -m10 / det
+        else:
+            L[i, 0, 0] = 1.0
+            L[i, 1, 1] = 1.0
+            L[i, 0, 1] = 0.0
+            L[i, 1, 0] = 0.0
+        gp0 = p0 * gscale
+        gp1 = p1 * gscale
+        if correct:
+            gp0 = 0.0
+            gp0 += L[i, 0, 0] * p0
+            gp0 += L[i, 0, 1] * p1
+            gp1 = 0.0
+            gp1 += L[i, 1, 0] * p0
+            gp1 += L[i, 1, 1] * p1
+        vstar[i, 0] = vi0 + dt * (gp0 + a0 + g[0])
+        gradC[i, 0] = c0
+        vstar[i, 1] = vi1 + dt * (gp1 + a1 + g[1])
+        gradC[i, 1] = c1
+
+
+@pjit
+def divergence(x, vstar, kind, row_of, start, nbr, F, L, V, form, out):
+    """``fluid.sph.divergence`` in 2-D."""
+    n = x.shape[0]
+    for i in prange(n):
+        if row_of[i] < 0:
+            out[i] = 0.0
+            continue
+        f_i = form if kind[i] == 0 else 1
+        acc = 0.0
+        xi0 = x[i, 0]
+        xi1 = x[i, 1]
+        ui0 = vstar[i, 0]
+        ui1 = vstar[i, 1]
+        for k in range(start[i], start[i + 1]):
+            j = nbr[k]
+            f = F[k]
+            x0 = xi0 - x[j, 0]
+            x1 = xi1 - x[j, 1]
+            if f_i == 2:
+                acc += V * (ui0 + vstar[j, 0]) * f * x0
+                acc += V * (ui1 + vstar[j, 1]) * f * x1
+            elif f_i == 1:
+                acc += V * (vstar[j, 0] - ui0) * f * x0
+                acc += V * (vstar[j, 1] - ui1) * f * x1
+            else:
+                gd = 0.0
+                gd += L[i, 0, 0] * x0
+                gd += L[i, 0, 1] * x1
+                acc += V * (vstar[j, 0] - ui0) * f * gd
+                gd = 0.0
+                gd += L[i, 1, 0] * x0
+                gd += L[i, 1, 1] * x1
+                acc += V * (vstar[j, 1] - ui1) * f * gd
+        out[i] = acc
+
+
+@pjit
+def ppe_fill(x, p, kind, row_of, start, nbr, F, V, rho0, dt, div, rho, alpha, normalise,
+             indptr, indices, data, b, scale):
+    """``fluid.sph.ppe_fill`` in 2-D."""
+    n = x.shape[0]
+    for i in prange(n):
+        r = row_of[i]
+        if r < 0:
+            continue
+        diag = 0.0
+        lat = 0.0
+        rhs_d = 0.0
+        pos = indptr[r]
+        diag_pos = -1
+        xi0 = x[i, 0]
+        xi1 = x[i, 1]
+        for k in range(start[i], start[i + 1]):
+            j = nbr[k]
+            t = xi0 - x[j, 0]
+            r2 = 0.0
+            r2 += t * t
+            t = xi1 - x[j, 1]
+            r2 += t * t
+            a = -2.0 * V * F[k]
+            lat += a * r2
+            rj = row_of[j]
+            if rj < 0 and kind[j] != 0:
+                continue
+            diag += a
+            if rj >= 0:
+                if diag_pos < 0 and j > i:
+                    diag_pos = pos
+                    pos += 1
+                indices[pos] = rj
+                data[pos] = -a
+                pos += 1
+            else:
+                rhs_d += a * (-p[j])
+        if diag_pos < 0:
+            diag_pos = pos
+        indices[diag_pos] = r
+        data[diag_pos] = diag
+        s = 1.0
+        if normalise:
+            s = lat / 4.0 if lat > 0.0 else 1.0
+        scale[i] = s
+        src = (rho0 / dt) * div[i]
+        if kind[i] == 0 and rho[i] > rho0:
+            src += alpha * (rho0 - rho[i]) / (dt * dt)
+        b[r] = -s * src + rhs_d
+
+
+@pjit
+def corrector(x, v, vstar, p, pc, kind, row_of, surface, start, nbr, F, L, V, rho0, dt, h, correct, gscale, clamp,
+              gradC, shift_coeff, dx, wall_gap, xnew, vnew, guarded):
+    """``fluid.sph.corrector`` in 2-D."""
+    n = x.shape[0]
+    gap = wall_gap * dx
+    for i in prange(n):
+        guarded[i] = 0
+        if kind[i] != 0:
+            continue
+        q0 = 0.0
+        q1 = 0.0
+        near_surface = surface[i]
+        xi0 = x[i, 0]
+        xi1 = x[i, 1]
+        pci = pc[i]
+        for k in range(start[i], start[i + 1]):
+            j = nbr[k]
+            pj = pc[j] if (kind[j] == 0 or row_of[j] >= 0) else pci
+            if kind[j] == 0 and surface[j]:
+                near_surface = True
+            s = V * (pci + pj) * F[k]
+            q0 += s * (xi0 - x[j, 0])
+            q1 += s * (xi1 - x[j, 1])
+        if correct:
+            l0 = 0.0
+            l0 += L[i, 0, 0] * q0
+            l0 += L[i, 0, 1] * q1
+            l1 = 0.0
+            l1 += L[i, 1, 0] * q0
+            l1 += L[i, 1, 1] * q1
+            q0 = l0
+            q1 = l1
+        else:
+            q0 *= gscale
+            q1 *= gscale
+        u0 = vstar[i, 0] - dt / rho0 * q0
+        u1 = vstar[i, 1] - dt / rho0 * q1
+        speed2 = 0.0
+        speed2 += u0 * u0
+        speed2 += u1 * u1
+        if gap > 0.0:
+            hit = False
+            for k in range(start[i], start[i + 1]):
+                j = nbr[k]
+                if kind[j] == 0:
+                    continue
+                t0 = xi0 - x[j, 0]
+                t1 = xi1 - x[j, 1]
+                r2 = 0.0
+                w = 0.0
+                r2 += t0 * t0
+                w += (u0 - v[j, 0]) * t0
+                r2 += t1 * t1
+                w += (u1 - v[j, 1]) * t1
+                r = math.sqrt(r2)
+                if r <= 0.0 or w >= 0.0:
+                    continue
+                w /= r
+                if r + dt * w < gap and -dt * w > 0.1 * dx:
+                    w_new = -max(r - gap, 0.0) / dt
+                    u0 += (w_new - w) * t0 / r
+                    u1 += (w_new - w) * t1 / r
+                    hit = True
+            if hit:
+                guarded[i] = 1
+                speed2 = 0.0
+                speed2 += u0 * u0
+                speed2 += u1 * u1
+        vnew[i, 0] = u0
+        vnew[i, 1] = u1
+        p[i] = p[i] + pci
+        if clamp and p[i] < 0.0:
+            p[i] = 0.0
+        d0 = 0.0
+        d1 = 0.0
+        if shift_coeff > 0.0:
+            D = shift_coeff * h * math.sqrt(speed2) * dt
+            c0 = gradC[i, 0]
+            c1 = gradC[i, 1]
+            d0 = -D * c0
+            d1 = -D * c1
+            gn = 0.0
+            gn += c0 * c0
+            gn += c1 * c1
+            if near_surface and gn > 0.0:
+                gn = math.sqrt(gn)
+                dot = 0.0
+                dot += d0 * c0 / gn
+                dot += d1 * c1 / gn
+                d0 -= dot * c0 / gn
+                d1 -= dot * c1 / gn
+            m = 0.0
+            m += d0 * d0
+            m += d1 * d1
+            m = math.sqrt(m)
+            if m > 0.1 * dx:
+                d0 *= 0.1 * dx / m
+                d1 *= 0.1 * dx / m
+        xnew[i, 0] = xi0 + dt * u0 + d0
+        xnew[i, 1] = xi1 + dt * u1 + d1
