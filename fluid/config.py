@@ -128,7 +128,8 @@ class FluidConfig:
             raise ConfigError(f"fluid.shifting_coeff = {self.shifting_coeff}: must be >= 0")
         if not (0 <= self.wall_gap < 1):
             raise ConfigError(f"fluid.wall_gap = {self.wall_gap}: must be in [0, 1) (fraction of dx; 0: off)")
-        if self.neighbour_skin != "auto" and not (0 <= self.neighbour_skin <= 1):
+        if self.neighbour_skin != "auto" and (isinstance(self.neighbour_skin, (str, bool))
+                                              or not (0 <= self.neighbour_skin <= 1)):
             raise ConfigError(f"fluid.neighbour_skin = {self.neighbour_skin!r}: must be 'auto' or "
                               f"in [0, 1] (fraction of dx)")
         if self.reorder_every < 0:

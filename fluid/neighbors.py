@@ -260,7 +260,9 @@ def build(x, h, kernel_kind, alpha_value, out=None, skin=0.0, ids=None):
         ref = out.get("x_ref")
         if (ref is not None and ref.shape == x.shape and out.get("skin") == skin
                 and out.get("h") == h and np.array_equal(out["ids_ref"], ids)
-                and _max_move2(x, ref) <= 0.25 * skin * skin):
+                and _max_move2(x, ref) <= (0.5 * skin * (1.0 - 1e-6)) ** 2):
+            # the 1e-6 margin: a pair searched at 2h + skin, its ends moved by exactly skin/2
+            # towards each other, could otherwise fall inside 2h by a rounding error
             out["reuses"] = out.get("reuses", 0) + 1
             return _filter(x, h, kernel_kind, alpha_value, out, n)
         _search_slab(x, h + 0.5 * skin, kernel_kind, out, n)

@@ -63,7 +63,7 @@ class FluidState:
 
 
 class SPHSolver:
-    PPE_HINTS = 8
+    PPE_HINTS = 32    # repeated PPE solves remembered: a coupling window of up to 32 fluid steps
     PER_PARTICLE = ("x", "v", "p", "pc", "kind", "tag", "area", "normal", "pid", "v_prev")
 
     def __init__(self, cfg: FluidConfig, scene: dict, domain=None):
@@ -300,7 +300,11 @@ class SPHSolver:
         if not repeat:
             self._ppe_hints.clear()
         else:
-            self._repeated = True   # neighbour_skin "auto": searches from now on keep a skin
+            # neighbour_skin "auto" keeps a skin from now on, and PPE solves keep hints; the
+            # steps before the one restored are not repeated again
+            self._repeated = True
+            for k in [k for k in self._ppe_hints if k < s.step]:
+                del self._ppe_hints[k]
         # the pair lists are rebuilt (and the wall pressure recomputed) at the start of the next
         # step, the only place that reads them; p already holds the saved wall pressures
 
@@ -412,7 +416,7 @@ class SPHSolver:
             hint = self._ppe_hints.get(self.step_count) if cfg.ppe.warm_start_repeat else None
             if not cfg.ppe.warm_start:
                 sol = np.zeros(nrow)
-            elif hint is not None and hint[0] == dt:
+            elif hint is not None and hint[0] == dt and hint[1].shape[0] > self.pid.max():
                 sol = np.ascontiguousarray(hint[1][self.pid[rows]])   # a repeated step
             else:
                 sol = np.ascontiguousarray(self.pc[rows])
@@ -458,7 +462,7 @@ class SPHSolver:
                     f"KSP reason {reason} after {its} iterations "
                     f"(residual {resid:.3g}, {nrow} unknowns)")
             pc[rows] = sol
-            if cfg.ppe.warm_start and cfg.ppe.warm_start_repeat:
+            if cfg.ppe.warm_start and cfg.ppe.warm_start_repeat and self._repeated:
                 self._keep_hint(dt, pc)
         t4 = time.perf_counter()
         tm["ppe_solve"] += t4 - t3
@@ -494,12 +498,13 @@ class SPHSolver:
 
     def _keep_hint(self, dt, pc):
         """Remember this step's p' (by particle id, so a reorder does not scramble it) for a
-        repeat of the step; the last ``PPE_HINTS`` steps are kept (a coupling window's
-        sub-steps), their arrays reused."""
+        repeat of the step, once steps are being repeated; up to ``PPE_HINTS`` steps are kept
+        (a coupling window's sub-steps), the oldest dropped first, their arrays reused."""
         old = self._ppe_hints.pop(self.step_count, None)
         if old is None and len(self._ppe_hints) >= self.PPE_HINTS:
             old = self._ppe_hints.pop(next(iter(self._ppe_hints)))
-        by_id = old[1] if old is not None else np.zeros(self._n_ids)
+        need = int(self.pid.max()) + 1 if self.pid.size else 0
+        by_id = old[1] if old is not None and old[1].shape[0] >= need else np.zeros(max(need, self._n_ids))
         by_id[self.pid] = pc
         self._ppe_hints[self.step_count] = (dt, by_id)
 

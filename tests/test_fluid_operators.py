@@ -71,6 +71,18 @@ def test_neighbour_skin_reuses_the_search_and_gives_the_same_pairs():
         got = neighbors.build(y, h, kernels.WENDLAND, a, out, skin=skin, ids=ids)
         assert all(np.array_equal(g, f) for g, f in zip(got, fresh(y)))
         assert (out["searches"], out["reuses"]) == (searches, reuses)
+    # a pair just outside 2h + skin whose ends move by exactly skin/2 towards each other lands
+    # just inside 2h by rounding: the margin on the reuse test makes this a new search
+    h2, sk, a0, R = 0.028934538190418555, 0.008333597680689142, 0.15539047259862082, 0.06620267406152623
+    xr = np.array([[a0, 0.0], [a0 + R, 0.0], [a0 + 1.0, 0.5]])
+    xm = xr.copy()
+    xm[0, 0] += 0.5 * sk
+    xm[1, 0] -= 0.5 * sk
+    o2, a2 = {}, kernels.alpha(0, h2, 2)
+    neighbors.build(xr, h2, kernels.WENDLAND, a2, o2, skin=sk, ids=np.arange(3))
+    got = neighbors.build(xm, h2, kernels.WENDLAND, a2, o2, skin=sk, ids=np.arange(3))
+    ref = neighbors.build(xm, h2, kernels.WENDLAND, a2)
+    assert ref[1].size == 2 and all(np.array_equal(g, f) for g, f in zip(got, ref))
     perm = rng.permutation(n)                 # the same positions, reordered: a new search
     neighbors.build(np.ascontiguousarray(y[perm]), h, kernels.WENDLAND, a, out, skin=skin, ids=ids[perm])
     assert out["searches"] == 3
@@ -218,6 +230,7 @@ def test_2d_sweeps_equal_the_general_kernels_bit_for_bit(correct):
     cfg = FluidConfig(dx=0.02, dt=2e-3, expected_speed=1.0)
     sb = SceneBuilder(0.02)
     sb.fluid_block((0, 0), (0.2, 0.3))
+    sb.fluid_block((0.45, 0.3), (0.47, 0.32))     # a lone drop: the identity-L branch
     sb.tank(0.6, 0.4, cfg.wall_layers)
     s = SPHSolver(cfg, sb.build())
     for _ in range(10):
@@ -225,7 +238,7 @@ def test_2d_sweeps_equal_the_general_kernels_bit_for_bit(correct):
     rng = np.random.default_rng(5)
     n, V, dt = s.n_particles, s.V, 2e-3
     x, kind, st, nb, W, F = s.x, s.kind, s.start, s.nbr, s.W, s.F
-    v = np.ascontiguousarray(s.v + rng.normal(scale=0.3, size=s.v.shape))
+    v = np.ascontiguousarray(s.v + rng.normal(scale=1.0, size=s.v.shape))
     p = np.ascontiguousarray(1e3 * rng.random(n))
     nu_t = 1e-5 * rng.random(n)
     g = np.array([0.0, -9.81])
@@ -241,8 +254,10 @@ def test_2d_sweeps_equal_the_general_kernels_bit_for_bit(correct):
     a, b = run(pred(sph2d.predictor), *shapes), run(pred(sph.predictor_nd), *shapes)
     assert all(np.array_equal(u, w) for u, w in zip(a, b))
     vstar, divr, L, rho, gradC = a
+    fluid = kind == 0
+    assert any(np.array_equal(L[i], np.eye(2)) for i in np.nonzero(fluid)[0]), "no identity-L row"
     row_of = np.full(n, -1, np.int64)
-    surface, nrow = sph.classify(kind, divr, 0.75 * 2, np.ones(n), row_of)
+    surface, nrow = sph.classify(kind, divr, 0.75 * 2, s._wet, row_of)   # dry walls drop out
     assert 0 < nrow < n and surface.any()
     for form in (0, 1, 2):
         d2, dn = np.zeros(n), np.zeros(n)
@@ -261,13 +276,15 @@ def test_2d_sweeps_equal_the_general_kernels_bit_for_bit(correct):
             fn(x, p, kind, row_of, st, nb, F, V, 1000.0, dt, d2, rho, 0.05, normalise, indptr, ix, da, bb, sc)
             outs.append((ix, da, bb, sc[row_of >= 0]))
         assert all(np.array_equal(u, w) for u, w in zip(*outs))
+    assert (s._wet[kind != 0] == 0).any()
     pc = np.ascontiguousarray(100 * rng.normal(size=n))
-    outs = []
-    for fn in (sph2d.corrector, sph.corrector_nd):
-        pp, xn, vn, gd = p.copy(), np.zeros((n, 2)), np.zeros((n, 2)), np.zeros(n, np.int8)
-        # a large dt against the fast random velocities: the wall-gap guard acts
-        fn(x, v, vstar, pp, pc, kind, row_of, surface, st, nb, F, L, V, 1000.0, 0.02, s.h, correct,
-           s.gscale, True, gradC, 0.5, s.dx, 0.5, xn, vn, gd)
-        outs.append((pp, xn, vn, gd))
-    assert all(np.array_equal(u, w) for u, w in zip(*outs))
-    assert outs[0][3].sum() > 0
+    for shift, gap in [(0.5, 0.5), (0.0, 0.0)]:
+        outs = []
+        for fn in (sph2d.corrector, sph.corrector_nd):
+            pp, xn, vn, gd = p.copy(), np.zeros((n, 2)), np.zeros((n, 2)), np.zeros(n, np.int8)
+            # a large dt against the fast random velocities: the wall-gap guard acts
+            fn(x, v, vstar, pp, pc, kind, row_of, surface, st, nb, F, L, V, 1000.0, 0.02, s.h, correct,
+               s.gscale, True, gradC, shift, s.dx, gap, xn, vn, gd)
+            outs.append((pp, xn, vn, gd))
+        assert all(np.array_equal(u, w) for u, w in zip(*outs))
+        assert (outs[0][3].sum() > 0) == (gap > 0)

@@ -6,7 +6,7 @@ import pytest
 
 from fluid.config import FluidConfig
 from fluid.geometry import SceneBuilder
-from fluid.solver import FluidDivergence, SPHSolver
+from fluid.solver import FluidDivergence, FluidState, SPHSolver
 from workflows import dam_break, hydrostatic
 from workflows.config import ConfigError
 
@@ -159,14 +159,23 @@ def test_repeated_step_starts_its_ppe_from_its_own_last_solution():
     assert s.last_ppe_iterations == its0 and np.array_equal(s.p, p0)
     s.load_state(st, repeat=True)
     searches = s.neighbour_builds["searches"]
+    s.step()   # the first repeat: from now on solves keep hints and searches a skin (same pairs)
+    assert s.last_ppe_iterations == its0 and np.array_equal(s.p, p0)
+    s.load_state(st, repeat=True)
     s.step()
     assert s.last_ppe_iterations < its0
     scale = np.abs(p0).max()
     assert np.abs(s.p - p0).max() < 1e-3 * scale
-    s.load_state(st, repeat=True)
-    s.step()
     assert s.neighbour_builds["reuses"] >= 1
     assert s.neighbour_builds["searches"] == searches + 1   # the skin search, then reuse
+    # a state whose particle ids exceed this solver's count (another scene's arrays) repeats too
+    big = FluidState({k: (a + 1000 if k == "pid" else a) for k, a in st.arrays.items()},
+                     st.t, st.step, st.dt, st.removed)
+    s.load_state(big, repeat=True)
+    s.step()
+    s.load_state(big, repeat=True)
+    s.step()
+    assert np.abs(s.p - p0).max() < 1e-3 * scale
 
 
 def test_escaped_particles_are_removed_and_counted():
