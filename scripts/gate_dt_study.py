@@ -71,7 +71,7 @@ def main(argv=None) -> int:
     fig.tight_layout()
     fig.savefig(out / "gate_dt.png", dpi=100)
     with open(out / "gate_dt.csv", "w") as f:
-        f.write("# elastic gate dt study: scripts/gate_dt_study.py " + " ".join(argv or sys.argv[1:]) + "\n")
+        f.write(f"# elastic gate {short} study: scripts/gate_dt_study.py " + " ".join(argv or sys.argv[1:]) + "\n")
         f.write(f"{short},peak_ux,t_peak,ux_0.1,ux_0.25,ux_0.4,status,iterations_mean,wall_time_s\n")
         for r in rows:
             f.write(",".join(str(x) if isinstance(x, str) else f"{x:.6g}" for x in r) + "\n")
