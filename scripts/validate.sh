@@ -13,6 +13,9 @@ $PY -m workflows.dam_break --preset lobovsky --output-dir "$OUT/lobovsky" --no-p
 $PY -m workflows.cantilever --mode static --output-dir "$OUT/cantilever_static"
 $PY -m workflows.cantilever --mode free --output-dir "$OUT/cantilever_free"
 $PY -m workflows.cantilever --mode convergence --output-dir "$OUT/cantilever_convergence"
+# the elastic gate converged in dt and in the mesh (about 10 minutes together)
+$PY scripts/gate_dt_study.py --out "$OUT/gate_dt"
+$PY scripts/gate_dt_study.py --vary scene.mesh_size --dt 0.005 0.0025 0.00125 --out "$OUT/gate_mesh"
 $PY - <<'PY'
 import json, pathlib
 for p in sorted(pathlib.Path("results/validate").glob("*/summary.json")):
