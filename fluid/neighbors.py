@@ -265,10 +265,9 @@ def build(x, h, kernel_kind, alpha_value, out=None, skin=0.0, ids=None):
             # towards each other, could otherwise fall inside 2h by a rounding error
             out["reuses"] = out.get("reuses", 0) + 1
             return _filter(x, h, kernel_kind, alpha_value, out, n)
-        _search_slab(x, h + 0.5 * skin, kernel_kind, out, n)
+        out["ccount"] = _search_slab(x, h + 0.5 * skin, kernel_kind, out, n)
         out["x_ref"], out["ids_ref"] = x.copy(), np.array(ids, copy=True)
         out["skin"], out["h"] = skin, h
-        out["ccount"] = out.pop("count")
         return _filter(x, h, kernel_kind, alpha_value, out, n)
     out.pop("x_ref", None)
     count = _search_slab(x, h, kernel_kind, out, n)
@@ -294,8 +293,7 @@ def _filter(x, h, kernel_kind, alpha_value, out, n):
 
 
 def _search_slab(x, h, kernel_kind, out, n):
-    """Pass 1 into ``out["slab"]`` (grown until every row fits); returns the counts (also
-    ``out["count"]``)."""
+    """Pass 1 into ``out["slab"]`` (grown until every row fits); returns the counts."""
     out["searches"] = out.get("searches", 0) + 1
     cell = 2.0 * h
     lo, ncell, cid, cell_start, order = cell_sort(x, cell)
@@ -314,5 +312,4 @@ def _search_slab(x, h, kernel_kind, out, n):
         out["cap"] = cap
         out["slab"] = None
     out["cap"] = cap
-    out["count"] = count
     return count

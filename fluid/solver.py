@@ -120,7 +120,6 @@ class SPHSolver:
         self._bidx: dict[str, np.ndarray] = {}
         self._ksp = None      # made at the first solve, when the PPE size is known
         self._ppe_hints = {}  # step n -> (dt, p' by particle id) of the last steps solved
-        self._n_ids = n
         self._repeated = False
         self.n_surface = 0
         self._check_dt_limits(cfg.expected_speed)
@@ -504,7 +503,7 @@ class SPHSolver:
         if old is None and len(self._ppe_hints) >= self.PPE_HINTS:
             old = self._ppe_hints.pop(next(iter(self._ppe_hints)))
         need = int(self.pid.max()) + 1 if self.pid.size else 0
-        by_id = old[1] if old is not None and old[1].shape[0] >= need else np.zeros(max(need, self._n_ids))
+        by_id = old[1] if old is not None and old[1].shape[0] >= need else np.zeros(need)
         by_id[self.pid] = pc
         self._ppe_hints[self.step_count] = (dt, by_id)
 

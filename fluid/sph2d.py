@@ -9,7 +9,19 @@ compares each with the general kernel). ``fluid.sph`` calls these when ``x.shape
 """
 import math
 
-from fluid.jit import pjit, prange
+from fluid.jit import njit, pjit, prange
+
+
+@njit(inline="always")
+def _apply_L(L, i, a, b):
+    """L_i (a, b), each row summed from 0 as the general kernels do."""
+    r0 = 0.0
+    r0 += L[i, 0, 0] * a
+    r0 += L[i, 0, 1] * b
+    r1 = 0.0
+    r1 += L[i, 1, 0] * a
+    r1 += L[i, 1, 1] * b
+    return r0, r1
 
 
 @pjit
@@ -79,15 +91,11 @@ def predictor(x, v, p, kind, start, nbr, W, F, V, rho0, nu, nu_t, eta2, g, dt, w
             L[i, 1, 1] = 1.0
             L[i, 0, 1] = 0.0
             L[i, 1, 0] = 0.0
-        gp0 = p0 * gscale
-        gp1 = p1 * gscale
         if correct:
-            gp0 = 0.0
-            gp0 += L[i, 0, 0] * p0
-            gp0 += L[i, 0, 1] * p1
-            gp1 = 0.0
-            gp1 += L[i, 1, 0] * p0
-            gp1 += L[i, 1, 1] * p1
+            gp0, gp1 = _apply_L(L, i, p0, p1)
+        else:
+            gp0 = p0 * gscale
+            gp1 = p1 * gscale
         vstar[i, 0] = vi0 + dt * (gp0 + a0 + g[0])
         gradC[i, 0] = c0
         vstar[i, 1] = vi1 + dt * (gp1 + a1 + g[1])
@@ -208,14 +216,7 @@ def corrector(x, v, vstar, p, pc, kind, row_of, surface, start, nbr, F, L, V, rh
             q0 += s * (xi0 - x[j, 0])
             q1 += s * (xi1 - x[j, 1])
         if correct:
-            l0 = 0.0
-            l0 += L[i, 0, 0] * q0
-            l0 += L[i, 0, 1] * q1
-            l1 = 0.0
-            l1 += L[i, 1, 0] * q0
-            l1 += L[i, 1, 1] * q1
-            q0 = l0
-            q1 = l1
+            q0, q1 = _apply_L(L, i, q0, q1)
         else:
             q0 *= gscale
             q1 *= gscale
