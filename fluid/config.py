@@ -12,10 +12,26 @@ from workflows.config import ConfigError
 class PPEConfig:
     """The pressure-correction Poisson solve (PETSc KSP, options under ``prefix``)."""
     ksp: Literal["cg", "gmres", "bcgs"] = "cg"
-    # "auto": ICC below auto_threshold unknowns, hypre BoomerAMG above (measured on the dam
-    # break: ICC 24 ms vs AMG 26 ms at 6.9k unknowns; 1.73 s (188 it) vs 0.43 s (9 it) at 123k)
-    pc: Literal["auto", "icc", "jacobi", "sor", "hypre", "gamg", "none"] = "auto"
-    auto_threshold: int = 15000
+    # "deflated-icc": CG in Numba (fluid.pcg), IC(0) deflated on coarse-cell aggregates, no
+    # PETSc; every other pc is PETSc's, with ``ksp``. "auto": deflated-icc (icc when ksp is not
+    # cg) below auto_threshold unknowns, hypre BoomerAMG above. PPE solve per step, measured on
+    # the bench's dam breaks (workflows.bench._seed_like) after 100-150 steps of flow:
+    # deflated-icc 59 ms against AMG 91 ms at 32k particles, 375 against 604 ms at 128k (PETSc's
+    # icc lost to AMG above ~15k: 1.73 s against 0.43 s at 123k). AMG's iterations stay flat
+    # and deflation's grow once max_aggregates caps the coarse space, so AMG wins somewhere
+    # beyond 128k: where is not measured
+    pc: Literal["auto", "deflated-icc", "icc", "jacobi", "sor", "hypre", "gamg", "none"] = "auto"
+    auto_threshold: int = 150000
+    # deflated-icc: the aggregates' side in particle spacings (0: no deflation, plain IC(0) CG),
+    # at most max_aggregates of them (coarser beyond), and the factor's drop tolerance: couplings
+    # |A_ij| < drop_tolerance sqrt(A_ii A_jj) are left out of it. Seed-size PPE dumps (6.9k
+    # unknowns): 30 CG iterations with PETSc's icc, 13 with these defaults
+    deflation_spacing: float = 10.0
+    max_aggregates: int = 400
+    drop_tolerance: float = 0.02
+    # deflated-icc: the factor's diagonal blocks (slabs of rows), factored and applied in
+    # parallel; a fixed count, not the thread count, so that results do not depend on threads
+    blocks: int = 2
     rtol: float = 1e-4     # relative to |b|. Measured against 1e-5 (and 1e-5 against 1e-7): the
     #   hydrostatic, Martin & Moyce, sabo 3 s and elastic-gate numbers agree within 0.5 %, with
     #   25 % fewer iterations per step each time; on a dumped seed-size PPE the pressure differs
@@ -39,6 +55,18 @@ class PPEConfig:
             raise ConfigError(f"fluid.ppe.auto_threshold = {self.auto_threshold}: must be >= 1")
         if self.max_it < 1:
             raise ConfigError(f"fluid.ppe.max_it = {self.max_it}: must be >= 1")
+        if self.deflation_spacing < 0:
+            raise ConfigError(f"fluid.ppe.deflation_spacing = {self.deflation_spacing}: must be "
+                              f">= 0 (0: no deflation)")
+        if self.max_aggregates < 1:
+            raise ConfigError(f"fluid.ppe.max_aggregates = {self.max_aggregates}: must be >= 1")
+        if self.blocks < 1:
+            raise ConfigError(f"fluid.ppe.blocks = {self.blocks}: must be >= 1")
+        if not (0 <= self.drop_tolerance < 1):
+            raise ConfigError(f"fluid.ppe.drop_tolerance = {self.drop_tolerance}: must be in [0, 1)")
+        if self.pc == "deflated-icc" and self.ksp != "cg":
+            raise ConfigError(f"fluid.ppe.pc = 'deflated-icc' is a CG: fluid.ppe.ksp = "
+                              f"{self.ksp!r} needs a PETSc pc ('icc', 'hypre', ...)")
 
 
 @dataclass(frozen=True)
@@ -134,6 +162,9 @@ class FluidConfig:
                               f"in [0, 1] (fraction of dx)")
         if self.reorder_every < 0:
             raise ConfigError(f"fluid.reorder_every = {self.reorder_every}: must be >= 0 (0: never)")
+        if 0 < self.ppe.deflation_spacing < 2 * self.h_factor:
+            raise ConfigError(f"fluid.ppe.deflation_spacing = {self.ppe.deflation_spacing}: must be "
+                              f"0 or at least the kernel's support radius 2h/dx = {2 * self.h_factor:g}")
 
     @property
     def h(self) -> float:

@@ -7,7 +7,8 @@ One step (``SPHSolver.step``)::
     predictor (3)                      u* = u_n + dt(-grad p_n/rho + nu lap u_n + g)
     free surface                       div r < threshold * d  ->  p_{n+1} = 0 there
     PPE (6)-(8)                        A p' = b, A SPD (eq. 7), b from div u* (eq. 8 or the
-                                       consistent form); PETSc CG, warm start from last p'
+                                       consistent form); CG, warm start from last p':
+                                       deflated IC(0) in Numba (fluid.pcg) or PETSc
     corrector (4), pressure (5)        u_{n+1} = u* - dt/rho grad p',  p_{n+1} = p_n + p'
     move                               x_{n+1} = x_n + dt u_{n+1} (+ shifting)
 
@@ -27,6 +28,7 @@ import numpy as np
 from petsc4py import PETSc
 
 from fluid import kernels, neighbors, sph
+from fluid.pcg import DeflatedICC
 from fluid.config import FluidConfig
 from fluid.geometry import FLUID, MOVING
 
@@ -119,6 +121,10 @@ class SPHSolver:
         self._buffers: dict[str, np.ndarray] = {}
         self._bidx: dict[str, np.ndarray] = {}
         self._ksp = None      # made at the first solve, when the PPE size is known
+        self._ksp_pc = None
+        c = cfg.ppe
+        self._dicc = DeflatedICC(c.rtol, c.atol, c.max_it, c.drop_tolerance, c.max_aggregates,
+                                 c.blocks)
         self._ppe_hints = {}  # step n -> (dt, p' by particle id) of the last steps solved
         self._repeated = False
         self.n_surface = 0
@@ -143,11 +149,12 @@ class SPHSolver:
             return c.pc
         cur = getattr(self, "_pc_kind", None)
         lo, hi = 0.9 * c.auto_threshold, 1.1 * c.auto_threshold
-        if cur == "hypre" and nrow >= lo or cur == "icc" and nrow < hi:
+        small = "deflated-icc" if c.ksp == "cg" else "icc"
+        if cur == "hypre" and nrow >= lo or cur == small and nrow < hi:
             return cur
-        return "hypre" if nrow >= c.auto_threshold else "icc"
+        return "hypre" if nrow >= c.auto_threshold else small
 
-    def _make_ksp(self, pc="icc"):
+    def _make_ksp(self, pc="icc", remember=True):
         c = self.cfg.ppe
         ksp = PETSc.KSP().create(comm=PETSc.COMM_SELF)
         ksp.setOptionsPrefix(c.prefix)
@@ -169,8 +176,37 @@ class SPHSolver:
         opts = PETSc.Options()
         for k in set_keys:    # leave the options database as it was
             opts.delValue(k)
-        self._pc_kind = pc
+        if remember:
+            self._pc_kind = self._ksp_pc = pc
         return ksp
+
+    def _petsc_solve(self, kind, indptr, indices, data, b, sol, keep=True):
+        """Solve the PPE with PETSc's ``ksp`` and pc ``kind`` into ``sol`` (the guess); the KSP
+        is kept for the next step (``keep=False``: a one-off, e.g. the Jacobi retry).
+        Returns ``(reason, iterations, residual)``."""
+        nrow = b.shape[0]
+        A = PETSc.Mat().createAIJWithArrays((nrow, nrow), (indptr, indices, data),
+                                           comm=PETSc.COMM_SELF)
+        bv = PETSc.Vec().createWithArray(b, comm=PETSc.COMM_SELF)
+        xv = PETSc.Vec().createWithArray(sol, comm=PETSc.COMM_SELF)
+        if not keep:
+            ksp = self._make_ksp(kind, remember=False)
+        else:
+            if self._ksp is None or kind != self._ksp_pc:
+                if self._ksp is not None:
+                    self._ksp.destroy()
+                self._ksp = self._make_ksp(kind)
+            elif nrow != getattr(self, "_ksp_rows", nrow):
+                self._ksp.reset()  # PETSc cannot change operator sizes in place
+            self._ksp_rows = nrow
+            ksp = self._ksp
+        ksp.setOperators(A)
+        ksp.solve(bv, xv)
+        out = ksp.getConvergedReason(), ksp.getIterationNumber(), ksp.getResidualNorm()
+        if not keep:
+            ksp.destroy()
+        A.destroy(); bv.destroy(); xv.destroy()
+        return out
 
     def _warn(self, key, msg):
         if key not in self._warned:
@@ -419,42 +455,28 @@ class SPHSolver:
                 sol = np.ascontiguousarray(hint[1][self.pid[rows]])   # a repeated step
             else:
                 sol = np.ascontiguousarray(self.pc[rows])
-            A = PETSc.Mat().createAIJWithArrays((nrow, nrow), (indptr, indices, data),
-                                               comm=PETSc.COMM_SELF)
-            bv = PETSc.Vec().createWithArray(b, comm=PETSc.COMM_SELF)
-            xv = PETSc.Vec().createWithArray(sol, comm=PETSc.COMM_SELF)
             kind = self._pc_for(nrow)
-            if self._ksp is None or kind != self._pc_kind:
-                if self._ksp is not None:
-                    self._ksp.destroy()
-                self._ksp = self._make_ksp(kind)
-            elif nrow != getattr(self, "_ksp_rows", nrow):
-                self._ksp.reset()  # PETSc cannot change operator sizes in place
-            self._ksp_rows = nrow
-            self._ksp.setOperators(A)
-            self._ksp.solve(bv, xv)
-            reason = self._ksp.getConvergedReason()
-            if reason < 0 and self._pc_kind != "jacobi":
+            if kind == "deflated-icc":
+                self._pc_kind = kind
+                its, resid, ok = self._dicc.solve(indptr, indices, data, b, sol, self.x, row_of,
+                                                  cfg.ppe.deflation_spacing * self.dx)
+                # as KSP reasons: CONVERGED_RTOL, DIVERGED_ITS, DIVERGED_BREAKDOWN (singular)
+                reason = 2 if ok else (-5 if self._dicc.singular else -3)
+            else:
+                reason, its, resid = self._petsc_solve(kind, indptr, indices, data, b, sol)
+            if reason < 0 and kind != "jacobi":
                 # an incomplete factorisation can break down on a badly shaped particle
                 # cluster: retry this step once with Jacobi from a zero guess
-                self._warn("ppe-retry", f"t = {self.t:.4g} s: PPE with pc={self._pc_kind} failed "
-                           f"(KSP reason {reason}); retried with Jacobi")
-                kind = self._pc_kind
-                self._ksp.getPC().setType("jacobi")
+                why = ("; singular: a cluster of rows that no free surface pins"
+                       if kind == "deflated-icc" and self._dicc.singular else "")
+                self._warn("ppe-retry", f"t = {self.t:.4g} s: PPE with pc={kind} failed "
+                           f"(KSP reason {reason}{why}); retried with Jacobi")
                 sol[:] = 0.0
-                self._ksp.solve(bv, xv)
-                reason = self._ksp.getConvergedReason()
-                its = self._ksp.getIterationNumber()
-                resid = self._ksp.getResidualNorm()
-                self._ksp.destroy()                    # back to the configured preconditioner
-                self._ksp = self._make_ksp(kind)
-            else:
-                its = self._ksp.getIterationNumber()
-                resid = self._ksp.getResidualNorm()
+                reason, its, resid = self._petsc_solve("jacobi", indptr, indices, data, b, sol,
+                                                      keep=False)
             self.last_ppe_iterations = its
             self.ppe_iterations += its
             self.ppe_solves += 1
-            A.destroy(); bv.destroy(); xv.destroy()
             if reason < 0:
                 raise FluidDivergence(
                     f"PPE did not converge at step {self.step_count + 1}, t = {self.t + dt:.5g} s: "

@@ -216,7 +216,7 @@ def test_moving_boundary_api():
 
 
 def test_ppe_auto_preconditioner_by_size():
-    """pc = "auto": ICC for small systems, BoomerAMG above ``auto_threshold`` unknowns; both
+    """pc = "auto": deflated ICC for small systems, BoomerAMG above ``auto_threshold`` unknowns; both
     solve the same PPE to the tolerance (pressures agree to ~rtol), hysteresis at the switch."""
     import dataclasses
     from fluid.config import PPEConfig
@@ -231,12 +231,13 @@ def test_ppe_auto_preconditioner_by_size():
             s.step()
         return s
     small, big = run(), run(auto_threshold=50)
-    assert small._pc_kind == "icc" and big._pc_kind == "hypre"
+    assert small._pc_kind == "deflated-icc" and big._pc_kind == "hypre"
     fl = small.kind == 0
     scale = np.abs(small.p[fl]).max()
     assert np.abs(small.p[fl] - big.p[fl]).max() < 1e-4 * scale
     assert big.last_ppe_iterations < small.last_ppe_iterations
     big._pc_kind = "hypre"                     # hysteresis: stays AMG until 10 % below
-    assert big._pc_for(46) == "hypre" and big._pc_for(44) == "icc"
-    small._pc_kind = "icc"
-    assert small._pc_for(15000) == "icc" and small._pc_for(16501) == "hypre"
+    assert big._pc_for(46) == "hypre" and big._pc_for(44) == "deflated-icc"
+    small._pc_kind = "deflated-icc"
+    th = PPEConfig().auto_threshold
+    assert small._pc_for(th) == "deflated-icc" and small._pc_for(int(1.1 * th) + 1) == "hypre"

@@ -1,0 +1,426 @@
+"""Deflated IC(0)-preconditioned conjugate gradients for the PPE, in Numba.
+
+The PPE matrix A (eq. 6 with the Laplacian 7) is symmetric positive definite: its rows are the
+fluid particles off the free surface, ``A_ii > 0`` and ``A_ij <= 0``. CG with an incomplete
+Cholesky factor ``A ~ L L^T`` of A's own pattern (IC(0), PETSc's ``icc``) needs ~30 iterations
+at the seed's size. The slow part of its error is smooth: the pressure's large-scale shape, which
+a local factor sees only through many iterations. Deflation removes it exactly each iteration.
+
+Coarse space: the particles (rows) are grouped into aggregates, the cells of a coarse grid of
+spacing H, and ``Z`` (n x k) is their indicator matrix, ``Z_ia = 1`` if row i is in aggregate a.
+With the coarse matrix ``E = Z^T A Z`` (k x k, SPD, dense Cholesky) the method is "A-DEF2"
+(Tang, Nabben, Vuik & Erlangga 2009, J. Sci. Comput. 39; Saad, Yeung, Erhel & Guyomarc'h 2000):
+
+    x_0 <- x_0 + Z E^-1 Z^T (b - A x_0)          so that Z^T r_0 = 0
+    z_j  = M^-1 r_j,   M = L L^T
+    y_j  = P^T z_j = z_j - Z E^-1 (A Z)^T z_j   so that Z^T A p_j = 0
+    p_j  = y_j + beta_j p_{j-1},   beta_j = (r_j, y_j) / (r_{j-1}, y_{j-1})
+    x_{j+1} = x_j + alpha_j p_j,  r_{j+1} = r_j - alpha_j A p_j,  alpha_j = (r_j, y_j)/(p_j, A p_j)
+
+The recursive residual is the true residual of x_j (x and r move by the same p), so the stop test
+is PETSc's unpreconditioned one: ``|r|_2 <= max(rtol |b|_2, atol)``. Without deflation (k = 0)
+the iterates are those of PETSc's CG with ``icc`` to rounding (tested).
+
+(A Z) is sparse: with H at least the support radius 2h, a row touches at most 3^dim aggregates.
+Per iteration the coarse work is O(n) + O(k^2); per solve the factor and E cost O(nnz) + O(k^3).
+Every loop here is serial and in a fixed order: results are reproducible bit for bit.
+"""
+import numpy as np
+
+from fluid.jit import njit, pjit, prange
+
+
+@pjit
+def diagonal(indptr, indices, data, dg):
+    """dg = diag(A)."""
+    for i in prange(indptr.shape[0] - 1):
+        dg[i] = 0.0
+        for p in range(indptr[i], indptr[i + 1]):
+            if indices[p] == i:
+                dg[i] = data[p]
+                break
+
+
+@pjit
+def ic0(indptr, indices, data, dg, theta, bstart, Lptr, Lidx, Lval, Ldiag, w):
+    """Block IC(0): on each diagonal block of rows ``bstart[b]:bstart[b+1]`` (particles sorted
+    by cell: a block is a slab of the domain), ``L`` with the block's lower pattern of A,
+    ``L_ik = (A_ik - sum_{m<k} L_im L_km) / L_kk``, ``L_ii = sqrt(A_ii - sum_{m<i} L_im^2)``
+    (columns sorted in each row). Left out of the pattern: couplings between blocks (so that
+    the blocks factor and solve in parallel; the deflation restores the large scales) and
+    ``|A_ik| < theta sqrt(A_ii A_kk)`` (the kernel's tail: at theta = 0.02 half of the seed
+    scene's entries; the factor's cost goes as the square of a row's length). L's strict
+    lower part goes to the CSR ``Lptr, Lidx, Lval``, its diagonal to ``Ldiag``; ``w`` (n,
+    zero on entry and on return) holds a row scattered. A pivot under 1e-12 A_ii (never for
+    an M-matrix, which the PPE's is) is replaced by A_ii; returns how many were."""
+    n = indptr.shape[0] - 1
+    nb = bstart.shape[0] - 1
+    isd = np.zeros(n)
+    for i in range(n):
+        if dg[i] > 0:
+            isd[i] = 1.0 / np.sqrt(dg[i])
+    cnt = np.zeros(n + 1, np.int64)
+    for blk in prange(nb):
+        lo = bstart[blk]
+        for i in range(lo, bstart[blk + 1]):
+            c = 0
+            for p in range(indptr[i], indptr[i + 1]):
+                j = indices[p]
+                if j >= i:
+                    break
+                if j >= lo and abs(data[p]) * isd[i] * isd[j] >= theta:
+                    c += 1
+            cnt[i + 1] = c
+    Lptr[0] = 0
+    for i in range(n):
+        Lptr[i + 1] = Lptr[i] + cnt[i + 1]
+    fixed = 0
+    for blk in prange(nb):
+        fixed += _ic0_block(indptr, indices, data, theta, bstart[blk], bstart[blk + 1], isd,
+                            Lptr, Lidx, Lval, Ldiag, w)
+    return fixed
+
+
+@njit
+def _ic0_block(indptr, indices, data, theta, lo, hi, isd, Lptr, Lidx, Lval, Ldiag, w):
+    fixed = 0
+    for i in range(lo, hi):
+        dii = 0.0
+        m = Lptr[i]
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            if j == i:
+                dii = data[p]
+            if j >= i:
+                break
+            if j >= lo and abs(data[p]) * isd[i] * isd[j] >= theta:
+                Lidx[m] = j
+                w[j] = data[p]
+                m += 1
+        s2 = 0.0
+        for q in range(Lptr[i], m):
+            k = Lidx[q]
+            s = w[k]
+            for r in range(Lptr[k], Lptr[k + 1]):     # L_km, m < k, against w_m = L_im
+                s -= Lval[r] * w[Lidx[r]]
+            lik = s / Ldiag[k]
+            w[k] = lik
+            Lval[q] = lik
+            s2 += lik * lik
+        piv = dii - s2
+        if not piv > 1e-12 * dii:
+            piv = dii
+            fixed += 1
+        Ldiag[i] = np.sqrt(piv)
+        for q in range(Lptr[i], m):
+            w[Lidx[q]] = 0.0
+    return fixed
+
+
+@njit
+def ic_apply_block(lo, hi, Lptr, Lidx, Lval, Ldiag, r, z):
+    """z = (L L^T)^-1 r on rows lo:hi (one block): forward substitution by rows, then back
+    substitution by columns."""
+    for i in range(lo, hi):
+        s = r[i]
+        for q in range(Lptr[i], Lptr[i + 1]):
+            s -= Lval[q] * z[Lidx[q]]
+        z[i] = s / Ldiag[i]
+    for i in range(hi - 1, lo - 1, -1):
+        zi = z[i] / Ldiag[i]
+        z[i] = zi
+        for q in range(Lptr[i], Lptr[i + 1]):
+            z[Lidx[q]] -= Lval[q] * zi
+
+
+@pjit
+def matvec(indptr, indices, data, x, y):
+    """y = A x (rows in parallel, each summed in column order)."""
+    n = x.shape[0]
+    for i in prange(n):
+        s = 0.0
+        for p in range(indptr[i], indptr[i + 1]):
+            s += data[p] * x[indices[p]]
+        y[i] = s
+
+
+@njit
+def aggregate(x, row_of, nrow, H, agg):
+    """Aggregates: the cells of side H holding rows, numbered in order of first row.
+    ``agg[r]`` is row r's aggregate; returns their count k."""
+    n, dim = x.shape
+    lo = np.full(dim, np.inf)
+    hi = np.full(dim, -np.inf)
+    for i in range(n):
+        if row_of[i] >= 0:
+            for d in range(dim):
+                lo[d] = min(lo[d], x[i, d])
+                hi[d] = max(hi[d], x[i, d])
+    size = np.empty(dim, np.int64)
+    total = 1
+    for d in range(dim):
+        size[d] = int((hi[d] - lo[d]) / H) + 1 if nrow else 1
+        total *= size[d]
+    ids = np.full(total, -1, np.int64)
+    cell = np.empty(nrow, np.int64)
+    for i in range(n):
+        r = row_of[i]
+        if r >= 0:
+            c = 0
+            for d in range(dim):
+                c = c * size[d] + min(int((x[i, d] - lo[d]) / H), size[d] - 1)
+            cell[r] = c
+    k = 0
+    for r in range(nrow):
+        c = cell[r]
+        if ids[c] < 0:
+            ids[c] = k
+            k += 1
+        agg[r] = ids[c]
+    return k
+
+
+@pjit
+def coarse_rows(indptr, indices, data, agg, AZa, AZv):
+    """(A Z) by rows, ``width = AZa.shape[1]`` entries each (aggregate ``AZa``, value ``AZv``;
+    -1 pads). Returns False when a row touches more than ``width`` aggregates."""
+    n = indptr.shape[0] - 1
+    width = AZa.shape[1]
+    over = 0
+    for i in prange(n):
+        for t in range(width):
+            AZa[i, t] = -1
+            AZv[i, t] = 0.0
+        for p in range(indptr[i], indptr[i + 1]):
+            a = agg[indices[p]]
+            t = 0
+            while t < width and AZa[i, t] != a and AZa[i, t] >= 0:
+                t += 1
+            if t == width:
+                over += 1
+                break
+            AZa[i, t] = a
+            AZv[i, t] += data[p]
+    return over == 0
+
+
+@njit
+def coarse_compact(dg, agg, AZa, AZv, AZptr, AZidx, AZval, E, D):
+    """(A Z) as a CSR (``AZptr, AZidx, AZval``: a row's aggregates, ~3 in 2-D),
+    ``E = Z^T A Z`` (k x k) from the padded rows and ``D = Z^T diag(A)``."""
+    n, width = AZa.shape
+    E[:, :] = 0.0
+    D[:] = 0.0
+    for i in range(n):
+        D[agg[i]] += dg[i]
+    m = 0
+    AZptr[0] = 0
+    for i in range(n):
+        ai = agg[i]
+        for t in range(width):
+            a = AZa[i, t]
+            if a < 0:
+                break
+            AZidx[m] = a
+            AZval[m] = AZv[i, t]
+            m += 1
+            E[ai, a] += AZv[i, t]
+        AZptr[i + 1] = m
+    return m
+
+
+@njit
+def cholesky(E, D):
+    """In place: the lower triangle of E becomes C with C C^T = E. Returns -1, or the first
+    coarse index j whose pivot is under 1e-10 D_j (D_j: the sum of the diagonal of A over
+    aggregate j): then z^T A z ~ 0 for a z = Z c, and A itself is singular there (a cluster of
+    rows that no free surface pins)."""
+    k = E.shape[0]
+    for j in range(k):
+        s = E[j, j]
+        for m in range(j):
+            s -= E[j, m] * E[j, m]
+        if not s > 1e-10 * D[j]:
+            return j
+        cjj = np.sqrt(s)
+        E[j, j] = cjj
+        for i in range(j + 1, k):
+            s = E[i, j]
+            for m in range(j):
+                s -= E[i, m] * E[j, m]
+            E[i, j] = s / cjj
+    return -1
+
+
+@njit
+def coarse_solve(C, w):
+    """w <- E^-1 w with E = C C^T (C in the lower triangle)."""
+    k = w.shape[0]
+    for i in range(k):
+        s = w[i]
+        for m in range(i):
+            s -= C[i, m] * w[m]
+        w[i] = s / C[i, i]
+    for i in range(k - 1, -1, -1):
+        s = w[i]
+        for m in range(i + 1, k):
+            s -= C[m, i] * w[m]
+        w[i] = s / C[i, i]
+
+
+@njit
+def _dot(a, b):
+    s = 0.0
+    for i in range(a.shape[0]):
+        s += a[i] * b[i]
+    return s
+
+
+@pjit
+def dpcg(indptr, indices, data, b, x, rtol, atol, max_it, agg, k, C, AZptr, AZidx, AZval,
+         bstart, Lptr, Lidx, Lval, Ldiag):
+    """Solve A x = b from the guess in x (see the module docstring); k = 0: no deflation.
+    The factor (``Lptr ... Ldiag``, from ``ic0``) and the coarse data are given. Returns
+    ``(iterations, |r|_2)``; iterations < 0 when max_it was reached unconverged."""
+    n = b.shape[0]
+    r = np.empty(n)
+    z = np.empty(n)
+    p = np.empty(n)
+    q = np.empty(n)
+    wc = np.empty(k)
+    for i in prange(n):                     # r = b - A x (the matvec inline: a parallel
+        s = 0.0                             # callee in a cached serial caller crashes Numba
+        for m in range(indptr[i], indptr[i + 1]):   # 0.56 when loaded from the cache)
+            s += data[m] * x[indices[m]]
+        r[i] = b[i] - s
+    tol = max(rtol * np.sqrt(_dot(b, b)), atol)
+    if k:
+        # x += Z E^-1 Z^T r, r -= (A Z) E^-1 Z^T r
+        wc[:] = 0.0
+        for i in range(n):
+            wc[agg[i]] += r[i]
+        coarse_solve(C, wc)
+        for i in range(n):
+            x[i] += wc[agg[i]]
+            s = r[i]
+            for t in range(AZptr[i], AZptr[i + 1]):
+                s -= AZval[t] * wc[AZidx[t]]
+            r[i] = s
+    rn = np.sqrt(_dot(r, r))
+    if rn <= tol:
+        return 0, rn
+    rz_old = 1.0
+    for it in range(1, max_it + 1):
+        for blk in prange(bstart.shape[0] - 1):     # z = M^-1 r, the blocks in parallel
+            ic_apply_block(bstart[blk], bstart[blk + 1], Lptr, Lidx, Lval, Ldiag, r, z)
+        if k:
+            # y = z - Z E^-1 (A Z)^T z
+            wc[:] = 0.0
+            for i in range(n):
+                zi = z[i]
+                for t in range(AZptr[i], AZptr[i + 1]):
+                    wc[AZidx[t]] += AZval[t] * zi
+            coarse_solve(C, wc)
+            rz = 0.0
+            for i in range(n):
+                zi = z[i] - wc[agg[i]]
+                z[i] = zi
+                rz += r[i] * zi
+        else:
+            rz = _dot(r, z)
+        if it == 1:
+            for i in range(n):
+                p[i] = z[i]
+        else:
+            beta = rz / rz_old
+            for i in range(n):
+                p[i] = z[i] + beta * p[i]
+        rz_old = rz
+        for i in prange(n):                 # q = A p
+            s = 0.0
+            for m in range(indptr[i], indptr[i + 1]):
+                s += data[m] * p[indices[m]]
+            q[i] = s
+        alpha = rz / _dot(p, q)
+        rr = 0.0
+        for i in range(n):
+            x[i] += alpha * p[i]
+            r[i] -= alpha * q[i]
+            rr += r[i] * r[i]
+        rn = np.sqrt(rr)
+        if rn <= tol:
+            return it, rn
+    return -max_it, rn
+
+
+class DeflatedICC:
+    """The PPE solve of ``SPHSolver`` without PETSc: IC(0) CG, deflated on aggregates of side
+    ``H`` (``H <= 0``: plain IC(0) CG). Work arrays are kept between solves."""
+
+    def __init__(self, rtol, atol, max_it, theta=0.02, max_aggregates=400, blocks=2):
+        self.rtol, self.atol, self.max_it, self.theta = rtol, atol, max_it, theta
+        self.blocks = blocks
+        self.max_aggregates = max_aggregates
+        self.k = 0
+        self.pivots_fixed = 0
+        self.singular = False
+        self._w = np.zeros(0)
+        self._bufs = {}
+
+    def _buf(self, name, size, dtype=np.float64):
+        """A work array of ``size`` entries, kept (and grown by a quarter) between solves: no
+        fresh pages to fault in each step."""
+        a = self._bufs.get(name)
+        if a is None or a.shape[0] < size or a.dtype != dtype:
+            a = np.empty(int(1.25 * size) + 16, dtype)
+            self._bufs[name] = a
+        return a[:size]
+
+    def solve(self, indptr, indices, data, b, sol, x, row_of, H):
+        """Solve into ``sol`` (holding the guess); rows sit at ``x[row_of >= 0]``.
+        Returns ``(iterations, residual, converged)``; not converged, with ``singular`` set,
+        where the coarse matrix shows A singular."""
+        n = b.shape[0]
+        nnz = data.shape[0]
+        if self._w.shape[0] < n:
+            self._w = np.zeros(n)
+        Lptr = self._buf("Lptr", n + 1, np.int64)
+        lower = (nnz - n) // 2 + n          # A is symmetric with a full diagonal
+        Lidx = self._buf("Lidx", lower, np.int32)
+        Lval = self._buf("Lval", lower)
+        Ldiag = self._buf("Ldiag", n)
+        nb = max(1, min(self.blocks, n))
+        bstart = np.array([blk * n // nb for blk in range(nb + 1)], np.int64)
+        dg = self._buf("dg", n)
+        diagonal(indptr, indices, data, dg)
+        self.pivots_fixed = ic0(indptr, indices, data, dg, self.theta, bstart, Lptr, Lidx, Lval,
+                                Ldiag, self._w)
+        dim = x.shape[1]
+        agg = self._buf("agg", n, np.int64)
+        k = 0
+        if H > 0 and n:
+            k = aggregate(x, row_of, n, H, agg)
+            while k > self.max_aggregates:      # a bounded coarse solve: coarsen
+                H *= (k / self.max_aggregates) ** (1.0 / dim)
+                k = aggregate(x, row_of, n, H, agg)
+        width = 3 ** dim                    # H >= the support radius: 3 cells per axis
+        AZa = self._buf("AZa", n * width, np.int64).reshape(n, width)
+        AZv = self._buf("AZv", n * width).reshape(n, width)
+        C = np.empty((k, k))
+        D = np.empty(k)
+        AZptr = self._buf("AZptr", n + 1, np.int64)
+        AZidx = self._buf("AZidx", n * width, np.int64)
+        AZval = self._buf("AZval", n * width)
+        self.singular = False
+        if k and not coarse_rows(indptr, indices, data, agg, AZa, AZv):
+            k = 0                   # a row touches too many aggregates: plain IC(0) CG
+        if k:
+            coarse_compact(dg, agg, AZa, AZv, AZptr, AZidx, AZval, C, D)
+            if cholesky(C, D) >= 0:
+                self.singular = True
+                self.k = k
+                return 0, np.inf, False
+        self.k = k
+        its, rn = dpcg(indptr, indices, data, b, sol, self.rtol, self.atol, self.max_it, agg, k,
+                       C, AZptr, AZidx, AZval, bstart, Lptr, Lidx, Lval, Ldiag)
+        return abs(its), rn, its >= 0

@@ -1,0 +1,111 @@
+"""The PPE's own CG (fluid.pcg): IC(0) against PETSc's icc, what deflation, blocks and the drop
+tolerance do to the iterations and the tolerance, a singular cluster, thread independence."""
+import numba
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from petsc4py import PETSc
+from scipy.spatial import cKDTree
+
+from fluid.pcg import DeflatedICC
+
+
+def _sph_like_laplacian(nx=80, ny=40, dx=0.01, dirichlet_top=True, seed=1):
+    """An M-matrix shaped like the PPE: particles on a jittered lattice, couplings
+    -w(r) within 2.6 dx (a kernel-like weight), rows summing to zero but for a Dirichlet
+    top row (the free surface) when ``dirichlet_top``."""
+    rng = np.random.default_rng(seed)
+    ij = np.array([(i, j) for j in range(ny) for i in range(nx)], float)
+    x = (ij + 0.1 * rng.uniform(-1, 1, ij.shape)) * dx
+    R = 2.6 * dx
+    d = cKDTree(x).sparse_distance_matrix(cKDTree(x), R, output_type="coo_matrix")
+    off = d.row != d.col
+    r = d.data[off] / R
+    w = sp.csr_matrix(((1 - r) ** 4 * (1 + 4 * r) / dx ** 2, (d.row[off], d.col[off])),
+                      shape=(len(x), len(x)))
+    diag = np.asarray(w.sum(axis=1)).ravel()
+    if dirichlet_top:
+        diag[ij[:, 1] == ny - 1] *= 2
+    A = (sp.diags(diag) - w).tocsr()
+    A.sort_indices()
+    return A, x
+
+
+def _petsc_icc(A, b, rtol):
+    n = A.shape[0]
+    M = PETSc.Mat().createAIJWithArrays((n, n), (A.indptr.astype(PETSc.IntType),
+                                                  A.indices.astype(PETSc.IntType), A.data.copy()),
+                                        comm=PETSc.COMM_SELF)
+    ksp = PETSc.KSP().create(comm=PETSc.COMM_SELF)
+    ksp.setType("cg")
+    ksp.getPC().setType("icc")
+    ksp.setTolerances(rtol=rtol, atol=0.0, max_it=1000)
+    ksp.setNormType(PETSc.KSP.NormType.UNPRECONDITIONED)
+    ksp.setOperators(M)
+    x = np.zeros(n)
+    ksp.solve(PETSc.Vec().createWithArray(b.copy()), PETSc.Vec().createWithArray(x))
+    its = ksp.getIterationNumber()
+    ksp.destroy()
+    M.destroy()
+    return x, its
+
+
+def _solve(A, x, b, H, rtol=1e-6, **kw):
+    s = DeflatedICC(rtol, 0.0, 1000, **kw)
+    sol = np.zeros(len(b))
+    its, res, ok = s.solve(A.indptr, A.indices, A.data, b, sol, x, np.arange(len(b)), H)
+    return sol, its, res, ok, s
+
+
+def test_plain_ic0_cg_is_petsc_icc_cg():
+    """No deflation, no drop tolerance, one block: the same algorithm as PETSc's CG + icc."""
+    A, x = _sph_like_laplacian()
+    b = np.random.default_rng(2).normal(size=A.shape[0])
+    ref, its_ref = _petsc_icc(A, b, 1e-6)
+    sol, its, res, ok, _ = _solve(A, x, b, 0.0, theta=0.0, blocks=1)
+    assert ok and abs(its - its_ref) <= 1
+    assert np.linalg.norm(sol - ref) <= 1e-9 * np.linalg.norm(ref)
+
+
+@pytest.mark.parametrize("theta, blocks", [(0.0, 1), (0.02, 2), (0.05, 4)])
+def test_deflation_cuts_the_iterations_and_meets_the_tolerance(theta, blocks):
+    """A smooth right side (as the PPE's: gravity and the large-scale flow) from a zero guess:
+    the slow, smooth error is what the aggregates remove."""
+    A, x = _sph_like_laplacian()
+    b = 1.0 + np.sin(3 * x[:, 0]) * x[:, 1]
+    _, its_plain, _, ok0, _ = _solve(A, x, b, 0.0, theta=theta, blocks=blocks)
+    sol, its, res, ok, s = _solve(A, x, b, 0.05, theta=theta, blocks=blocks)
+    assert ok0 and ok and s.k > 1
+    assert its < 0.6 * its_plain          # measured: 31 -> 16 (theta 0, 1 block), 62 -> 20 (the defaults)
+    true_res = np.linalg.norm(b - A @ sol)
+    assert true_res <= 1e-6 * np.linalg.norm(b) * 1.01          # the stop test is honest
+    assert abs(true_res - res) <= 1e-3 * true_res + 1e-14
+
+
+def test_too_many_aggregates_coarsen():
+    A, x = _sph_like_laplacian()
+    b = np.ones(A.shape[0])
+    *_, ok, s = _solve(A, x, b, 0.03, max_aggregates=20)
+    assert ok and 1 < s.k <= 20
+
+
+def test_a_cluster_no_surface_pins_is_reported_singular():
+    """Pure Neumann rows (no free surface): z^T A z = 0 for the constant vector, the coarse
+    matrix shows it and the solve fails instead of returning p + an arbitrary constant."""
+    A, x = _sph_like_laplacian(nx=12, ny=10, dirichlet_top=False)
+    b = np.random.default_rng(4).normal(size=A.shape[0])
+    b -= b.mean()
+    *_, ok, s = _solve(A, x, b, 0.05)
+    assert not ok and s.singular
+
+
+def test_results_do_not_depend_on_the_thread_count():
+    A, x = _sph_like_laplacian()
+    b = np.random.default_rng(5).normal(size=A.shape[0])
+    threads = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        one = _solve(A, x, b, 0.08)[0]
+    finally:
+        numba.set_num_threads(threads)
+    assert np.array_equal(one, _solve(A, x, b, 0.08)[0])
