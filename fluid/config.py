@@ -22,6 +22,7 @@ class PPEConfig:
     # beyond 128k: where is not measured
     pc: Literal["auto", "deflated-icc", "icc", "jacobi", "sor", "hypre", "gamg", "none"] = "auto"
     auto_threshold: int = 150000
+    auto_threshold_icc: int = 15000     # the same switch with a non-CG ksp (PETSc's icc)
     # deflated-icc: the aggregates' side in particle spacings (0: no deflation, plain IC(0) CG),
     # at most max_aggregates of them (coarser beyond), and the factor's drop tolerance: couplings
     # |A_ij| < drop_tolerance sqrt(A_ii A_jj) are left out of it. Seed-size PPE dumps (6.9k
@@ -53,9 +54,11 @@ class PPEConfig:
             raise ConfigError(f"fluid.ppe.atol = {self.atol}: must be >= 0")
         if self.auto_threshold < 1:
             raise ConfigError(f"fluid.ppe.auto_threshold = {self.auto_threshold}: must be >= 1")
+        if self.auto_threshold_icc < 1:
+            raise ConfigError(f"fluid.ppe.auto_threshold_icc = {self.auto_threshold_icc}: must be >= 1")
         if self.max_it < 1:
             raise ConfigError(f"fluid.ppe.max_it = {self.max_it}: must be >= 1")
-        if self.deflation_spacing < 0:
+        if not self.deflation_spacing >= 0:
             raise ConfigError(f"fluid.ppe.deflation_spacing = {self.deflation_spacing}: must be "
                               f">= 0 (0: no deflation)")
         if self.max_aggregates < 1:

@@ -22,8 +22,10 @@ is PETSc's unpreconditioned one: ``|r|_2 <= max(rtol |b|_2, atol)``. Without def
 the iterates are those of PETSc's CG with ``icc`` to rounding (tested).
 
 (A Z) is sparse: with H at least the support radius 2h, a row touches at most 3^dim aggregates.
-Per iteration the coarse work is O(n) + O(k^2); per solve the factor and E cost O(nnz) + O(k^3).
-Every loop here is serial and in a fixed order: results are reproducible bit for bit.
+Per iteration the coarse work is O(n) + O(k bw); per solve the factor and E cost O(nnz) +
+O(k bw^2), bw being E's bandwidth. Parallel loops (prange) only write disjoint entries or sum
+integers, and every floating-point sum runs in a fixed order: results are bit for bit the same
+for any thread count.
 """
 import numpy as np
 
@@ -42,23 +44,13 @@ def diagonal(indptr, indices, data, dg):
 
 
 @pjit
-def ic0(indptr, indices, data, dg, theta, bstart, Lptr, Lidx, Lval, Ldiag, w):
-    """Block IC(0): on each diagonal block of rows ``bstart[b]:bstart[b+1]`` (particles sorted
-    by cell: a block is a slab of the domain), ``L`` with the block's lower pattern of A,
-    ``L_ik = (A_ik - sum_{m<k} L_im L_km) / L_kk``, ``L_ii = sqrt(A_ii - sum_{m<i} L_im^2)``
-    (columns sorted in each row). Left out of the pattern: couplings between blocks (so that
-    the blocks factor and solve in parallel; the deflation restores the large scales) and
-    ``|A_ik| < theta sqrt(A_ii A_kk)`` (the kernel's tail: at theta = 0.02 half of the seed
-    scene's entries; the factor's cost goes as the square of a row's length). L's strict
-    lower part goes to the CSR ``Lptr, Lidx, Lval``, its diagonal to ``Ldiag``; ``w`` (n,
-    zero on entry and on return) holds a row scattered. A pivot under 1e-12 A_ii (never for
-    an M-matrix, which the PPE's is) is replaced by A_ii; returns how many were."""
+def ic0_pattern(indptr, indices, data, dg, theta, bstart, isd, Lptr):
+    """The row pointers ``Lptr`` of the factor's strict lower part (see ``ic0``), and
+    ``isd = diag(A)^-1/2``: ``Lptr[n]`` entries are to be allocated."""
     n = indptr.shape[0] - 1
     nb = bstart.shape[0] - 1
-    isd = np.zeros(n)
     for i in range(n):
-        if dg[i] > 0:
-            isd[i] = 1.0 / np.sqrt(dg[i])
+        isd[i] = 1.0 / np.sqrt(dg[i])
     cnt = np.zeros(n + 1, np.int64)
     for blk in prange(nb):
         lo = bstart[blk]
@@ -74,6 +66,22 @@ def ic0(indptr, indices, data, dg, theta, bstart, Lptr, Lidx, Lval, Ldiag, w):
     Lptr[0] = 0
     for i in range(n):
         Lptr[i + 1] = Lptr[i] + cnt[i + 1]
+
+
+@pjit
+def ic0(indptr, indices, data, theta, bstart, isd, Lptr, Lidx, Lval, Ldiag, w):
+    """Block IC(0): on each diagonal block of rows ``bstart[b]:bstart[b+1]`` (particles sorted
+    by cell: a block is a slab of the domain), ``L`` with the block's lower pattern of A,
+    ``L_ik = (A_ik - sum_{m<k} L_im L_km) / L_kk``, ``L_ii = sqrt(A_ii - sum_{m<i} L_im^2)``
+    (columns sorted in each row). Left out of the pattern: couplings between blocks (so that
+    the blocks factor and solve in parallel; the deflation restores the large scales) and
+    ``|A_ik| < theta sqrt(A_ii A_kk)`` (the kernel's tail: at theta = 0.02 half of the seed
+    scene's entries; the factor's cost goes as the square of a row's length). L's strict
+    lower part goes to the CSR ``Lptr, Lidx, Lval``, its diagonal to ``Ldiag``; ``w`` (n,
+    zero on entry and on return) holds a row scattered; ``Lptr`` and ``isd`` come from
+    ``ic0_pattern`` (A's diagonal positive). A pivot under 1e-12 A_ii (never for an M-matrix,
+    which the PPE's is) is replaced by A_ii; returns how many were."""
+    nb = bstart.shape[0] - 1
     fixed = 0
     for blk in prange(nb):
         fixed += _ic0_block(indptr, indices, data, theta, bstart[blk], bstart[blk + 1], isd,
@@ -207,12 +215,15 @@ def coarse_rows(indptr, indices, data, agg, AZa, AZv):
 @njit
 def coarse_compact(dg, agg, AZa, AZv, AZptr, AZidx, AZval, E, D):
     """(A Z) as a CSR (``AZptr, AZidx, AZval``: a row's aggregates, ~3 in 2-D),
-    ``E = Z^T A Z`` (k x k) from the padded rows and ``D = Z^T diag(A)``."""
+    ``E = Z^T A Z`` (k x k) from the padded rows and ``D = Z^T diag(A)``. Returns E's
+    bandwidth (aggregates are numbered along the cell-sorted rows: ~ the aggregates across
+    the domain, a few tens, so E's Cholesky is banded)."""
     n, width = AZa.shape
     E[:, :] = 0.0
     D[:] = 0.0
     for i in range(n):
         D[agg[i]] += dg[i]
+    bw = 0
     m = 0
     AZptr[0] = 0
     for i in range(n):
@@ -225,45 +236,47 @@ def coarse_compact(dg, agg, AZa, AZv, AZptr, AZidx, AZval, E, D):
             AZval[m] = AZv[i, t]
             m += 1
             E[ai, a] += AZv[i, t]
+            bw = max(bw, abs(ai - a))
         AZptr[i + 1] = m
-    return m
+    return bw
 
 
 @njit
-def cholesky(E, D):
-    """In place: the lower triangle of E becomes C with C C^T = E. Returns -1, or the first
-    coarse index j whose pivot is under 1e-10 D_j (D_j: the sum of the diagonal of A over
-    aggregate j): then z^T A z ~ 0 for a z = Z c, and A itself is singular there (a cluster of
-    rows that no free surface pins)."""
+def cholesky(E, D, bw):
+    """In place: the lower triangle of E (bandwidth ``bw``; the factor keeps it) becomes C with
+    C C^T = E. Returns -1, or the first coarse index j whose pivot is under 1e-10 D_j (D_j: the
+    sum of A's diagonal over aggregate j): then z^T A z ~ 0 for a z = Z c, and A itself is
+    singular there (a cluster of rows that no free surface pins)."""
     k = E.shape[0]
     for j in range(k):
+        m0 = max(0, j - bw)
         s = E[j, j]
-        for m in range(j):
+        for m in range(m0, j):
             s -= E[j, m] * E[j, m]
         if not s > 1e-10 * D[j]:
             return j
         cjj = np.sqrt(s)
         E[j, j] = cjj
-        for i in range(j + 1, k):
+        for i in range(j + 1, min(k, j + bw + 1)):
             s = E[i, j]
-            for m in range(j):
+            for m in range(max(m0, i - bw), j):
                 s -= E[i, m] * E[j, m]
             E[i, j] = s / cjj
     return -1
 
 
 @njit
-def coarse_solve(C, w):
-    """w <- E^-1 w with E = C C^T (C in the lower triangle)."""
+def coarse_solve(C, bw, w):
+    """w <- E^-1 w with E = C C^T (C in the lower triangle, bandwidth ``bw``)."""
     k = w.shape[0]
     for i in range(k):
         s = w[i]
-        for m in range(i):
+        for m in range(max(0, i - bw), i):
             s -= C[i, m] * w[m]
         w[i] = s / C[i, i]
     for i in range(k - 1, -1, -1):
         s = w[i]
-        for m in range(i + 1, k):
+        for m in range(i + 1, min(k, i + bw + 1)):
             s -= C[m, i] * w[m]
         w[i] = s / C[i, i]
 
@@ -277,7 +290,7 @@ def _dot(a, b):
 
 
 @pjit
-def dpcg(indptr, indices, data, b, x, rtol, atol, max_it, agg, k, C, AZptr, AZidx, AZval,
+def dpcg(indptr, indices, data, b, x, rtol, atol, max_it, agg, k, C, AZptr, AZidx, AZval, bw,
          bstart, Lptr, Lidx, Lval, Ldiag):
     """Solve A x = b from the guess in x (see the module docstring); k = 0: no deflation.
     The factor (``Lptr ... Ldiag``, from ``ic0``) and the coarse data are given. Returns
@@ -299,7 +312,7 @@ def dpcg(indptr, indices, data, b, x, rtol, atol, max_it, agg, k, C, AZptr, AZid
         wc[:] = 0.0
         for i in range(n):
             wc[agg[i]] += r[i]
-        coarse_solve(C, wc)
+        coarse_solve(C, bw, wc)
         for i in range(n):
             x[i] += wc[agg[i]]
             s = r[i]
@@ -320,7 +333,7 @@ def dpcg(indptr, indices, data, b, x, rtol, atol, max_it, agg, k, C, AZptr, AZid
                 zi = z[i]
                 for t in range(AZptr[i], AZptr[i + 1]):
                     wc[AZidx[t]] += AZval[t] * zi
-            coarse_solve(C, wc)
+            coarse_solve(C, bw, wc)
             rz = 0.0
             for i in range(n):
                 zi = z[i] - wc[agg[i]]
@@ -350,6 +363,8 @@ def dpcg(indptr, indices, data, b, x, rtol, atol, max_it, agg, k, C, AZptr, AZid
         rn = np.sqrt(rr)
         if rn <= tol:
             return it, rn
+        if not rn < np.inf:                 # NaN or inf: stop at once (PETSc: DIVERGED_NANORINF)
+            return -it, rn
     return -max_it, rn
 
 
@@ -364,6 +379,7 @@ class DeflatedICC:
         self.k = 0
         self.pivots_fixed = 0
         self.singular = False
+        self.reason = ""
         self._w = np.zeros(0)
         self._bufs = {}
 
@@ -381,23 +397,29 @@ class DeflatedICC:
         Returns ``(iterations, residual, converged)``; not converged, with ``singular`` set,
         where the coarse matrix shows A singular."""
         n = b.shape[0]
-        nnz = data.shape[0]
         if self._w.shape[0] < n:
             self._w = np.zeros(n)
-        Lptr = self._buf("Lptr", n + 1, np.int64)
-        lower = (nnz - n) // 2 + n          # A is symmetric with a full diagonal
-        Lidx = self._buf("Lidx", lower, np.int32)
-        Lval = self._buf("Lval", lower)
-        Ldiag = self._buf("Ldiag", n)
-        nb = max(1, min(self.blocks, n))
-        bstart = np.array([blk * n // nb for blk in range(nb + 1)], np.int64)
+        self.singular = False
+        self.reason = ""
         dg = self._buf("dg", n)
         diagonal(indptr, indices, data, dg)
-        self.pivots_fixed = ic0(indptr, indices, data, dg, self.theta, bstart, Lptr, Lidx, Lval,
+        if n and not (np.all(dg > 0) and np.all(np.isfinite(data)) and np.all(np.isfinite(b))):
+            self.reason = "a diagonal entry <= 0, or NaN/inf in the matrix or right side"
+            return 0, np.nan, False
+        nb = max(1, min(self.blocks, n))
+        bstart = np.array([blk * n // nb for blk in range(nb + 1)], np.int64)
+        Lptr = self._buf("Lptr", n + 1, np.int64)
+        isd = self._buf("isd", n)
+        ic0_pattern(indptr, indices, data, dg, self.theta, bstart, isd, Lptr)
+        Lidx = self._buf("Lidx", Lptr[n], np.int32)
+        Lval = self._buf("Lval", Lptr[n])
+        Ldiag = self._buf("Ldiag", n)
+        self.pivots_fixed = ic0(indptr, indices, data, self.theta, bstart, isd, Lptr, Lidx, Lval,
                                 Ldiag, self._w)
         dim = x.shape[1]
         agg = self._buf("agg", n, np.int64)
         k = 0
+        bw = 0
         if H > 0 and n:
             k = aggregate(x, row_of, n, H, agg)
             while k > self.max_aggregates:      # a bounded coarse solve: coarsen
@@ -411,16 +433,21 @@ class DeflatedICC:
         AZptr = self._buf("AZptr", n + 1, np.int64)
         AZidx = self._buf("AZidx", n * width, np.int64)
         AZval = self._buf("AZval", n * width)
-        self.singular = False
         if k and not coarse_rows(indptr, indices, data, agg, AZa, AZv):
             k = 0                   # a row touches too many aggregates: plain IC(0) CG
         if k:
-            coarse_compact(dg, agg, AZa, AZv, AZptr, AZidx, AZval, C, D)
-            if cholesky(C, D) >= 0:
+            bw = coarse_compact(dg, agg, AZa, AZv, AZptr, AZidx, AZval, C, D)
+            j = cholesky(C, D, bw)
+            if j >= 0:
                 self.singular = True
+                self.reason = (f"singular: aggregate {j} of {k} has z^T A z ~ 0, a cluster of "
+                               f"rows that no free surface pins")
                 self.k = k
                 return 0, np.inf, False
         self.k = k
         its, rn = dpcg(indptr, indices, data, b, sol, self.rtol, self.atol, self.max_it, agg, k,
-                       C, AZptr, AZidx, AZval, bstart, Lptr, Lidx, Lval, Ldiag)
+                       C, AZptr, AZidx, AZval, bw if k else 0, bstart, Lptr, Lidx, Lval, Ldiag)
+        if its < 0:
+            self.reason = ("NaN or inf in the iterates" if not np.isfinite(rn) else
+                           f"not converged in {self.max_it} iterations")
         return abs(its), rn, its >= 0

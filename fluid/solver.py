@@ -148,11 +148,12 @@ class SPHSolver:
         if c.pc != "auto":
             return c.pc
         cur = getattr(self, "_pc_kind", None)
-        lo, hi = 0.9 * c.auto_threshold, 1.1 * c.auto_threshold
         small = "deflated-icc" if c.ksp == "cg" else "icc"
+        th = c.auto_threshold if small == "deflated-icc" else c.auto_threshold_icc
+        lo, hi = 0.9 * th, 1.1 * th
         if cur == "hypre" and nrow >= lo or cur == small and nrow < hi:
             return cur
-        return "hypre" if nrow >= c.auto_threshold else small
+        return "hypre" if nrow >= th else small
 
     def _make_ksp(self, pc="icc", remember=True):
         c = self.cfg.ppe
@@ -191,7 +192,8 @@ class SPHSolver:
         xv = PETSc.Vec().createWithArray(sol, comm=PETSc.COMM_SELF)
         if not keep:
             ksp = self._make_ksp(kind, remember=False)
-        else:
+            ksp.getPC().setType(kind)   # after setFromOptions: a -fluid_ppe_pc_type does not
+        else:                           # turn the Jacobi retry into the pc that just failed
             if self._ksp is None or kind != self._ksp_pc:
                 if self._ksp is not None:
                     self._ksp.destroy()
@@ -456,32 +458,37 @@ class SPHSolver:
             else:
                 sol = np.ascontiguousarray(self.pc[rows])
             kind = self._pc_for(nrow)
+            why = ""
             if kind == "deflated-icc":
                 self._pc_kind = kind
                 its, resid, ok = self._dicc.solve(indptr, indices, data, b, sol, self.x, row_of,
                                                   cfg.ppe.deflation_spacing * self.dx)
                 # as KSP reasons: CONVERGED_RTOL, DIVERGED_ITS, DIVERGED_BREAKDOWN (singular)
                 reason = 2 if ok else (-5 if self._dicc.singular else -3)
+                why = self._dicc.reason
             else:
                 reason, its, resid = self._petsc_solve(kind, indptr, indices, data, b, sol)
-            if reason < 0 and kind != "jacobi":
+            tried = f"pc={kind}: KSP reason {reason}" + (f" ({why})" if why else "") + \
+                f" after {its} iterations (residual {resid:.3g})"
+            if reason < 0 and kind != "jacobi" and not (kind == "deflated-icc" and self._dicc.singular):
                 # an incomplete factorisation can break down on a badly shaped particle
-                # cluster: retry this step once with Jacobi from a zero guess
-                why = ("; singular: a cluster of rows that no free surface pins"
-                       if kind == "deflated-icc" and self._dicc.singular else "")
-                self._warn("ppe-retry", f"t = {self.t:.4g} s: PPE with pc={kind} failed "
-                           f"(KSP reason {reason}{why}); retried with Jacobi")
+                # cluster: retry this step once with Jacobi from a zero guess (not where the
+                # matrix is known singular: a Jacobi CG could "converge" to p + a constant)
+                self._warn("ppe-retry", f"t = {self.t:.4g} s: PPE with {tried}; retried with "
+                           f"Jacobi")
+                self.ppe_iterations += its
                 sol[:] = 0.0
                 reason, its, resid = self._petsc_solve("jacobi", indptr, indices, data, b, sol,
                                                       keep=False)
+                tried += f"; then pc=jacobi: KSP reason {reason} after {its} iterations " \
+                    f"(residual {resid:.3g})"
             self.last_ppe_iterations = its
             self.ppe_iterations += its
             self.ppe_solves += 1
             if reason < 0:
                 raise FluidDivergence(
-                    f"PPE did not converge at step {self.step_count + 1}, t = {self.t + dt:.5g} s: "
-                    f"KSP reason {reason} after {its} iterations "
-                    f"(residual {resid:.3g}, {nrow} unknowns)")
+                    f"PPE did not converge at step {self.step_count + 1}, t = {self.t + dt:.5g} s, "
+                    f"{nrow} unknowns: {tried}")
             pc[rows] = sol
             if cfg.ppe.warm_start and cfg.ppe.warm_start_repeat and self._repeated:
                 self._keep_hint(dt, pc)

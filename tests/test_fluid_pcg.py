@@ -99,13 +99,45 @@ def test_a_cluster_no_surface_pins_is_reported_singular():
     assert not ok and s.singular
 
 
+@pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="one core: one thread count")
 def test_results_do_not_depend_on_the_thread_count():
     A, x = _sph_like_laplacian()
     b = np.random.default_rng(5).normal(size=A.shape[0])
     threads = numba.get_num_threads()
     try:
-        numba.set_num_threads(1)
-        one = _solve(A, x, b, 0.08)[0]
+        out = []
+        for t in (1, 2):
+            numba.set_num_threads(t)
+            out.append(_solve(A, x, b, 0.08, blocks=4)[0])
     finally:
         numba.set_num_threads(threads)
-    assert np.array_equal(one, _solve(A, x, b, 0.08)[0])
+    assert np.array_equal(out[0], out[1])
+
+
+def test_a_bad_matrix_fails_at_once_and_names_why():
+    A, x = _sph_like_laplacian(nx=10, ny=10)
+    b = np.ones(A.shape[0])
+    Z = A.tolil()
+    Z[5, 5] = 0.0
+    Z = Z.tocsr()
+    Z.sort_indices()
+    sol, its, res, ok, s = _solve(Z, x, b, 0.05)
+    assert not ok and its == 0 and "diagonal" in s.reason
+    b[3] = np.nan
+    *_, ok, s = _solve(A, x, b, 0.05)
+    assert not ok and "NaN" in s.reason
+
+
+def test_a_pattern_that_is_not_symmetric_does_not_overrun_the_factor():
+    """Explicit zeros stored below the diagonal only: more lower entries than (nnz - n)/2 + n
+    (the factor is sized from its own pattern, not from A's entry count)."""
+    n = 200
+    lower = sp.tril(sp.csr_matrix(np.ones((n, n))), k=-1).tocoo()
+    A = sp.csr_matrix((np.r_[np.full(n, 4.0), np.zeros(lower.nnz)],
+                       (np.r_[np.arange(n), lower.row], np.r_[np.arange(n), lower.col])),
+                      shape=(n, n))
+    A.sort_indices()
+    x = np.c_[np.arange(n) * 0.01, np.zeros(n)]
+    b = np.ones(n)
+    sol, its, res, ok, s = _solve(A, x, b, 0.0, theta=0.0, blocks=1)
+    assert ok and np.allclose(sol, 0.25)

@@ -45,7 +45,7 @@ def test_cluster_without_free_surface_breaks_the_ppe_unanchored(monkeypatch):
     cfg = FluidConfig(dx=0.01, dt=1e-3)
     scene, _ = _pocket_scene(cfg.dx)
     s = SPHSolver(cfg, scene)
-    with pytest.raises(FluidDivergence, match="PPE did not converge"):
+    with pytest.raises(FluidDivergence, match="PPE did not converge.*singular"):
         for _ in range(3):
             s.step()
 
