@@ -10,16 +10,17 @@ from workflows.config import ConfigError
 
 @dataclass(frozen=True)
 class PPEConfig:
-    """The pressure-correction Poisson solve (PETSc KSP, options under ``prefix``)."""
+    """The pressure-correction Poisson solve: deflated IC(0) CG in Numba (``fluid.pcg``) or a
+    PETSc KSP (options under ``prefix``)."""
     ksp: Literal["cg", "gmres", "bcgs"] = "cg"
     # "deflated-icc": CG in Numba (fluid.pcg), IC(0) deflated on coarse-cell aggregates, no
     # PETSc; every other pc is PETSc's, with ``ksp``. "auto": deflated-icc (icc when ksp is not
-    # cg) below auto_threshold unknowns, hypre BoomerAMG above. PPE solve per step, measured on
-    # the bench's dam breaks (workflows.bench._seed_like) after 100-150 steps of flow:
-    # deflated-icc 59 ms against AMG 91 ms at 32k particles, 375 against 604 ms at 128k (PETSc's
-    # icc lost to AMG above ~15k: 1.73 s against 0.43 s at 123k). AMG's iterations stay flat
-    # and deflation's grow once max_aggregates caps the coarse space, so AMG wins somewhere
-    # beyond 128k: where is not measured
+    # cg) below auto_threshold unknowns, hypre BoomerAMG above. PPE solve per step on the
+    # bench's dam breaks after 100-150 steps of flow (scripts/ppe_compare.py --particles N):
+    # deflated-icc 48 ms against AMG 128 ms at 32k particles, 367 against 731 ms at 128k
+    # (PETSc's icc lost to AMG above ~15k: 1.73 s against 0.43 s at 123k). AMG's iterations
+    # stay flat and deflation's grow once max_aggregates caps the coarse space, so AMG wins
+    # somewhere beyond 128k: where is not measured
     pc: Literal["auto", "deflated-icc", "icc", "jacobi", "sor", "hypre", "gamg", "none"] = "auto"
     auto_threshold: int = 150000
     auto_threshold_icc: int = 15000     # the same switch with a non-CG ksp (PETSc's icc)
