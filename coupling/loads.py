@@ -7,7 +7,9 @@
     /forces   (s, n, dim) float64 force of the fluid on each particle [N/m in 2-D]
     attrs: format = "fsi-loads", version = 1, n, dim
 
-The file is flushed every ``flush_every`` records, so a crash keeps what was recorded.
+Records are buffered and written (one slab, then an HDF5 flush) every ``flush_every`` records
+and on ``close``, so a crash keeps all but the last < ``flush_every`` records (per-record
+h5py writes cost ~1 ms a step on the sabo scene's one-way run).
 :func:`replay_loads` maps each record conservatively (``NearestSurfaceMap``) onto a solid's
 interface, of any mesh, and advances only the solid.
 """
@@ -35,6 +37,8 @@ class LoadRecorder:
         self._n = 0
         self._since = 0
         self._ready = False
+        self._bt: list[float] = []
+        self._bF: list[np.ndarray] = []
         if points is not None:
             self._create(points)
 
@@ -60,24 +64,31 @@ class LoadRecorder:
         F = np.ascontiguousarray(forces, dtype=np.float64)
         if F.shape != self._shape:
             raise ValueError(f"LoadRecorder: forces of shape {F.shape}, expected {self._shape}")
-        i = self._n
-        self._f["t"].resize((i + 1,))
-        self._f["forces"].resize((i + 1,) + self._shape)
-        self._f["t"][i] = float(t)
-        self._f["forces"][i] = F
+        self._bt.append(float(t))
+        self._bF.append(F.copy())
         self._n += 1
         self._since += 1
         if self._since >= self.flush_every:
             self.flush()
 
     def flush(self):
-        if self._f.id.valid:
-            self._f.flush()
+        """Write the buffered records and flush the file."""
+        if not self._f.id.valid:
+            return
+        if self._bt:
+            i, m = self._n - len(self._bt), len(self._bt)
+            self._f["t"].resize((i + m,))
+            self._f["forces"].resize((i + m,) + self._shape)
+            self._f["t"][i:i + m] = np.asarray(self._bt)
+            self._f["forces"][i:i + m] = np.stack(self._bF)
+            self._bt.clear()
+            self._bF.clear()
+        self._f.flush()
         self._since = 0
 
     def close(self):
         if self._f.id.valid:
-            self._f.flush()
+            self.flush()
             self._f.close()
 
     @property
