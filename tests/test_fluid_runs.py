@@ -73,6 +73,12 @@ def test_lobovsky_columns(tmp_path):
                     str(tmp_path), "--no-progress"])
     header = (tmp_path / "probes.csv").read_text().splitlines()[1]
     assert header == "t,P1,P2,P3,P4,H1,H2,H3,H4"
+    # a column 0.5 a high: its front is not scored against Martin & Moyce's 2 a column
+    s = _summary(tmp_path)
+    assert s["front_rms_rel_error"] is None and s["front_reference"].startswith("none")
+    import tomllib
+    cfg = tomllib.loads((tmp_path / "config.toml").read_text())
+    assert cfg["fluid"]["dt_mode"] == "adaptive"   # a fixed 1e-3 diverged at the impact
 
 
 @pytest.mark.parametrize("setting,words", [

@@ -93,10 +93,17 @@ def finish(summary, outputs, sec):
     res = {}
     if outputs.front_ts is not None:
         a = outputs.front_ts.array()
-        rms, bias = front_error(a[:, 0], a[:, 1], sc.column_width, float(np.linalg.norm(f.gravity)))
+        # Martin & Moyce's data (the shipped reference) are for a column 2a high (n^2 = 2):
+        # another column's front is not compared with them
+        n2 = sc.column_height / sc.column_width
+        ref = abs(n2 - 2.0) <= 0.01 * 2.0
+        rms, bias = front_error(a[:, 0], a[:, 1], sc.column_width,
+                                float(np.linalg.norm(f.gravity))) if ref else (None, None)
         res.update(front_rms_rel_error=rms, front_mean_rel_error=bias,
-                   front_final=float(a[-1, 1]))
-        _plot_front(outputs, sc.column_width)
+                   front_final=float(a[-1, 1]),
+                   front_reference="Martin & Moyce (1952), n^2 = 2" if ref else
+                   f"none: the column is {n2:.3g} a high, Martin & Moyce's data are for 2 a")
+        _plot_front(outputs, sc.column_width, ref)
     if sc.pressure_gauges:
         pa = outputs.probes.array()
         res["peak_pressure"] = {k: float(np.nanmax(pa[:, 1 + i])) if np.isfinite(pa[:, 1 + i]).any() else None
@@ -104,7 +111,7 @@ def finish(summary, outputs, sec):
     return res
 
 
-def _plot_front(outputs, a):
+def _plot_front(outputs, a, with_reference=True):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -112,7 +119,8 @@ def _plot_front(outputs, a):
     ref = np.loadtxt(REFERENCE, delimiter=",", comments="#", skiprows=2)
     fig, ax = plt.subplots(figsize=(6, 4))
     ax.plot(d[:, 0] * np.sqrt(2 * 9.81 / a), d[:, 1] / a, label="SMAC-SPH")
-    ax.plot(ref[:, 0], ref[:, 1], "ko", label="Martin & Moyce (1952)")
+    if with_reference:
+        ax.plot(ref[:, 0], ref[:, 1], "ko", label="Martin & Moyce (1952)")
     ax.set_xlabel("T = t sqrt(2g/a)")
     ax.set_ylabel("Z = x/a")
     ax.grid(alpha=0.3)
