@@ -57,6 +57,8 @@ class LoadRecorder:
         self._ready = True
 
     def record(self, t: float, forces, points=None) -> None:
+        if not self._f.id.valid:
+            raise ValueError(f"LoadRecorder: {self.path} is closed")
         if not self._ready:
             if points is None:
                 raise ValueError("LoadRecorder: the first record needs the points")

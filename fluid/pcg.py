@@ -370,7 +370,9 @@ def dpcg(indptr, indices, data, b, x, rtol, atol, max_it, agg, k, C, AZptr, AZid
 
 class DeflatedICC:
     """The PPE solve of ``SPHSolver`` without PETSc: IC(0) CG, deflated on aggregates of side
-    ``H`` (``H <= 0``: plain IC(0) CG). Work arrays are kept between solves."""
+    ``H`` (``H <= 0``: plain IC(0) CG). Work arrays are kept between solves. After a failed
+    solve ``reason`` says why; ``singular`` (a zero coarse pivot or a row without neighbours)
+    and ``nan`` tell the cases that no other preconditioner can mend."""
 
     def __init__(self, rtol, atol, max_it, theta=0.02, max_aggregates=400, blocks=2):
         self.rtol, self.atol, self.max_it, self.theta = rtol, atol, max_it, theta
@@ -379,6 +381,7 @@ class DeflatedICC:
         self.k = 0
         self.pivots_fixed = 0
         self.singular = False
+        self.nan = False
         self.reason = ""
         self._w = np.zeros(0)
         self._bufs = {}
@@ -400,11 +403,20 @@ class DeflatedICC:
         if self._w.shape[0] < n:
             self._w = np.zeros(n)
         self.singular = False
+        self.nan = False
         self.reason = ""
+        self.k = 0
+        self.pivots_fixed = 0
         dg = self._buf("dg", n)
         diagonal(indptr, indices, data, dg)
-        if n and not (np.all(dg > 0) and np.all(np.isfinite(data)) and np.all(np.isfinite(b))):
-            self.reason = "a diagonal entry <= 0, or NaN/inf in the matrix or right side"
+        if n and not (np.all(np.isfinite(data)) and np.all(np.isfinite(b))):
+            self.nan = True
+            self.reason = "NaN or inf in the matrix or the right side"
+            return 0, np.nan, False
+        if n and not np.all(dg > 0):
+            self.singular = True
+            self.reason = (f"singular: {int((dg <= 0).sum())} row(s) with a diagonal entry <= 0 "
+                           f"(no neighbours)")
             return 0, np.nan, False
         nb = max(1, min(self.blocks, n))
         bstart = np.array([blk * n // nb for blk in range(nb + 1)], np.int64)
@@ -448,6 +460,7 @@ class DeflatedICC:
         its, rn = dpcg(indptr, indices, data, b, sol, self.rtol, self.atol, self.max_it, agg, k,
                        C, AZptr, AZidx, AZval, bw if k else 0, bstart, Lptr, Lidx, Lval, Ldiag)
         if its < 0:
-            self.reason = ("NaN or inf in the iterates" if not np.isfinite(rn) else
+            self.nan = not np.isfinite(rn)
+            self.reason = ("NaN or inf in the iterates" if self.nan else
                            f"not converged in {self.max_it} iterations")
         return abs(its), rn, its >= 0

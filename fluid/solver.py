@@ -463,17 +463,21 @@ class SPHSolver:
                 self._pc_kind = kind
                 its, resid, ok = self._dicc.solve(indptr, indices, data, b, sol, self.x, row_of,
                                                   cfg.ppe.deflation_spacing * self.dx)
-                # as KSP reasons: CONVERGED_RTOL, DIVERGED_ITS, DIVERGED_BREAKDOWN (singular)
-                reason = 2 if ok else (-5 if self._dicc.singular else -3)
-                why = self._dicc.reason
+                # as KSP reasons: CONVERGED_RTOL, DIVERGED_BREAKDOWN (singular),
+                # DIVERGED_NANORINF, DIVERGED_ITS
+                d = self._dicc
+                reason = 2 if ok else (-5 if d.singular else -9 if d.nan else -3)
+                why = d.reason
             else:
                 reason, its, resid = self._petsc_solve(kind, indptr, indices, data, b, sol)
             tried = f"pc={kind}: KSP reason {reason}" + (f" ({why})" if why else "") + \
                 f" after {its} iterations (residual {resid:.3g})"
-            if reason < 0 and kind != "jacobi" and not (kind == "deflated-icc" and self._dicc.singular):
+            hopeless = kind == "deflated-icc" and (self._dicc.singular or self._dicc.nan)
+            if reason < 0 and kind != "jacobi" and not hopeless:
                 # an incomplete factorisation can break down on a badly shaped particle
                 # cluster: retry this step once with Jacobi from a zero guess (not where the
-                # matrix is known singular: a Jacobi CG could "converge" to p + a constant)
+                # matrix is known singular, where a Jacobi CG could "converge" to p + a
+                # constant, nor on NaN)
                 self._warn("ppe-retry", f"t = {self.t:.4g} s: PPE with {tried}; retried with "
                            f"Jacobi")
                 self.ppe_iterations += its

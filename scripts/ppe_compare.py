@@ -25,11 +25,25 @@ from workflows.dam_break import PRESETS, Scene, build
 
 
 def parse_case(text):
+    """``key=value,...`` of ``fluid.ppe`` keys, typed as the defaults are."""
     kw = {}
+    defaults = PPEConfig()
     for item in filter(None, text.split(",")):
         k, _, v = item.partition("=")
-        kind = type(getattr(PPEConfig(), k))
-        kw[k] = v if kind is str else (v.lower() == "true" if kind is bool else kind(v))
+        if not hasattr(defaults, k):
+            raise SystemExit(f"--case {text!r}: fluid.ppe has no key {k!r}; keys: "
+                             f"{', '.join(f.name for f in dataclasses.fields(PPEConfig))}")
+        kind = type(getattr(defaults, k))
+        try:
+            if kind is bool:
+                if v.lower() not in ("true", "false", "1", "0"):
+                    raise ValueError(v)
+                kw[k] = v.lower() in ("true", "1")
+            else:
+                kw[k] = kind(float(v)) if kind is int else kind(v)
+        except ValueError:
+            raise SystemExit(f"--case {text!r}: {k} = {v!r} is not a {kind.__name__}")
+    from_dict(PPEConfig, dict(kw), "fluid.ppe")    # the config's own checks (allowed values)
     return kw
 
 
@@ -70,7 +84,8 @@ def main(argv=None):
     rows = []
     for r in runs:
         s = r["s"]
-        rows.append(dict(case=r["case"], particles=s.n_particles, t=s.t, steps=a.steps, ms_per_step=1e3 * r["wall"] / a.steps,
+        rows.append(dict(case=r["case"], particles=s.n_particles, t=s.t, steps=a.steps,
+                         ms_per_step=1e3 * r["wall"] / a.steps,
                          ppe_solve_ms=1e3 * (s.timings["ppe_solve"] - r["t0"]["ppe_solve"]) / a.steps,
                          ppe_iterations=(s.ppe_iterations - r["it0"]) / a.steps))
         print(f"{s.n_particles} particles, t = {s.t:.3f} s  {r['case']:40s} "

@@ -52,6 +52,18 @@ def test_record_and_replay_on_another_mesh(tmp_path):
         assert other.steps == 15 and np.abs(other.q).max() > 0
 
 
+def test_a_record_after_close_is_an_error(tmp_path):
+    rec = LoadRecorder(tmp_path / "loads.h5", np.zeros((3, 2)), flush_every=4)
+    for i in range(5):
+        rec.record(1e-3 * (i + 1), np.full((3, 2), float(i)))
+    rec.close()
+    rec.close()                                   # twice is fine
+    with pytest.raises(ValueError, match="closed"):
+        rec.record(1.0, np.zeros((3, 2)))
+    with LoadReplay(tmp_path / "loads.h5") as rp:
+        assert len(rp) == 5 and np.all(rp.forces(4) == 4.0)
+
+
 def test_crash_keeps_what_was_flushed(tmp_path):
     path = tmp_path / "loads.h5"
     code = (

@@ -122,10 +122,10 @@ def test_a_bad_matrix_fails_at_once_and_names_why():
     Z = Z.tocsr()
     Z.sort_indices()
     sol, its, res, ok, s = _solve(Z, x, b, 0.05)
-    assert not ok and its == 0 and "diagonal" in s.reason
+    assert not ok and its == 0 and "diagonal" in s.reason and s.singular   # no retry mends it
     b[3] = np.nan
     *_, ok, s = _solve(A, x, b, 0.05)
-    assert not ok and "NaN" in s.reason
+    assert not ok and "NaN" in s.reason and s.nan and not s.singular
 
 
 def test_a_pattern_that_is_not_symmetric_does_not_overrun_the_factor():
