@@ -141,3 +141,34 @@ def test_a_pattern_that_is_not_symmetric_does_not_overrun_the_factor():
     b = np.ones(n)
     sol, its, res, ok, s = _solve(A, x, b, 0.0, theta=0.0, blocks=1)
     assert ok and np.allclose(sol, 0.25)
+
+
+def test_three_d_still_water_agrees_with_petsc_icc():
+    """The solver in 3-D (27-wide coarse rows): 20 steps of still water in a box, against
+    PETSc's icc on the same scene (measured: 1.2e-4 of the peak pressure apart, the peak
+    0.6 % under rho g H)."""
+    from fluid.config import FluidConfig, PPEConfig
+    from fluid.geometry import SceneBuilder
+    from fluid.solver import SPHSolver
+
+    def run(pc):
+        cfg = FluidConfig(dim=3, dx=0.01, dt=1e-3, gravity=(0.0, 0.0, -9.81),
+                          ppe=PPEConfig(pc=pc, deflation_spacing=3.0))
+        L, H, t = 0.08, 0.06, cfg.wall_layers * cfg.dx
+        sb = SceneBuilder(cfg.dx, 3)
+        sb.fluid_block((0, 0, 0), (L, L, H))
+        sb.box((-t, -t, -t), (L + t, L + t, 0), "bed", faces=["z+"])
+        sb.box((-t, -t, 0), (0, L + t, H + 2 * cfg.dx), "wall", faces=["x+"])
+        sb.box((L, -t, 0), (L + t, L + t, H + 2 * cfg.dx), "wall", faces=["x-"])
+        sb.box((0, -t, 0), (L, 0, H + 2 * cfg.dx), "wall", faces=["y+"])
+        sb.box((0, L, 0), (L, L + t, H + 2 * cfg.dx), "wall", faces=["y-"])
+        s = SPHSolver(cfg, sb.build())
+        for _ in range(20):
+            s.step()
+        return s, s.p[s.kind == 0]
+    s, p = run("deflated-icc")
+    _, ref = run("icc")
+    assert s._dicc.k > 1
+    rho_g_H = 1000 * 9.81 * 0.06
+    assert abs(p.max() - rho_g_H) < 0.03 * rho_g_H
+    assert np.abs(p - ref).max() < 1e-3 * rho_g_H
