@@ -33,14 +33,19 @@ from fluid.jit import njit, pjit, prange
 
 
 @pjit
-def diagonal(indptr, indices, data, dg):
-    """dg = diag(A)."""
+def diagonal(indptr, indices, data, b, dg):
+    """dg = diag(A); returns how many entries of A and b are NaN or inf."""
+    bad = 0
     for i in prange(indptr.shape[0] - 1):
         dg[i] = 0.0
+        nb = 0 if np.isfinite(b[i]) else 1
         for p in range(indptr[i], indptr[i + 1]):
             if indices[p] == i:
                 dg[i] = data[p]
-                break
+            if not np.isfinite(data[p]):
+                nb += 1
+        bad += nb
+    return bad
 
 
 @pjit
@@ -408,8 +413,7 @@ class DeflatedICC:
         self.k = 0
         self.pivots_fixed = 0
         dg = self._buf("dg", n)
-        diagonal(indptr, indices, data, dg)
-        if n and not (np.all(np.isfinite(data)) and np.all(np.isfinite(b))):
+        if diagonal(indptr, indices, data, b, dg):
             self.nan = True
             self.reason = "NaN or inf in the matrix or the right side"
             return 0, np.nan, False

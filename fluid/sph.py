@@ -245,8 +245,32 @@ def _flood(head, tail, queue, start, nbr, row_of, reached):
     return tail
 
 
-@njit
 def anchor_clusters(x, kind, g, start, nbr, surface, row_of):
+    """Give every cluster of PPE unknowns a Dirichlet anchor; returns the new row count
+    (``_anchor_clusters``; the rows touching a free-surface particle are found in parallel
+    first, by ``_touch_surface``: a parallel kernel is not called from a cached serial one,
+    which crashes Numba 0.56 when loaded from the cache)."""
+    reached = np.empty(x.shape[0], np.bool_)
+    _touch_surface(kind, start, nbr, row_of, reached)
+    return _anchor_clusters(x, kind, g, start, nbr, surface, row_of, reached)
+
+
+@pjit
+def _touch_surface(kind, start, nbr, row_of, reached):
+    """reached[i]: unknown i has a free-surface fluid particle among its neighbours."""
+    for i in prange(row_of.shape[0]):
+        r = False
+        if row_of[i] >= 0:
+            for k in range(start[i], start[i + 1]):
+                j = nbr[k]
+                if row_of[j] < 0 and kind[j] == 0:
+                    r = True
+                    break
+        reached[i] = r
+
+
+@njit
+def _anchor_clusters(x, kind, g, start, nbr, surface, row_of, reached):
     """Give every cluster of PPE unknowns a Dirichlet anchor; returns the new row count.
 
     The PPE matrix couples unknowns i, j that are neighbours; a connected cluster none of whose
@@ -256,19 +280,12 @@ def anchor_clusters(x, kind, g, start, nbr, surface, row_of):
     the fluid particle highest against gravity becomes a free-surface (Dirichlet) particle,
     which is where an enclosed pocket's free surface would be. Rows are renumbered."""
     n, dim = x.shape
-    reached = np.zeros(n, np.bool_)
     queue = np.empty(n, np.int64)
     tail = 0
-    for i in range(n):
-        if row_of[i] < 0:
-            continue
-        for k in range(start[i], start[i + 1]):
-            j = nbr[k]
-            if row_of[j] < 0 and kind[j] == 0:
-                reached[i] = True
-                queue[tail] = i
-                tail += 1
-                break
+    for i in range(n):                    # the seeds, in index order
+        if reached[i]:
+            queue[tail] = i
+            tail += 1
     tail = _flood(0, tail, queue, start, nbr, row_of, reached)
     scan = 0
     while True:
