@@ -56,8 +56,7 @@ def ic0_pattern(indptr, indices, data, dg, theta, bstart, isd, Lptr):
     nb = bstart.shape[0] - 1
     for i in range(n):
         isd[i] = 1.0 / np.sqrt(dg[i])
-    cnt = np.zeros(n + 1, np.int64)
-    for blk in prange(nb):
+    for blk in prange(nb):                  # row counts into Lptr[i + 1], then their sums
         lo = bstart[blk]
         for i in range(lo, bstart[blk + 1]):
             c = 0
@@ -67,10 +66,10 @@ def ic0_pattern(indptr, indices, data, dg, theta, bstart, isd, Lptr):
                     break
                 if j >= lo and abs(data[p]) * isd[i] * isd[j] >= theta:
                     c += 1
-            cnt[i + 1] = c
+            Lptr[i + 1] = c
     Lptr[0] = 0
     for i in range(n):
-        Lptr[i + 1] = Lptr[i] + cnt[i + 1]
+        Lptr[i + 1] += Lptr[i]
 
 
 @pjit
@@ -144,17 +143,6 @@ def ic_apply_block(lo, hi, Lptr, Lidx, Lval, Ldiag, r, z):
         z[i] = zi
         for q in range(Lptr[i], Lptr[i + 1]):
             z[Lidx[q]] -= Lval[q] * zi
-
-
-@pjit
-def matvec(indptr, indices, data, x, y):
-    """y = A x (rows in parallel, each summed in column order)."""
-    n = x.shape[0]
-    for i in prange(n):
-        s = 0.0
-        for p in range(indptr[i], indptr[i + 1]):
-            s += data[p] * x[indices[p]]
-        y[i] = s
 
 
 @njit
@@ -296,16 +284,16 @@ def _dot(a, b):
 
 @pjit
 def dpcg(indptr, indices, data, b, x, rtol, atol, max_it, agg, k, C, AZptr, AZidx, AZval, bw,
-         bstart, Lptr, Lidx, Lval, Ldiag):
+         bstart, Lptr, Lidx, Lval, Ldiag, work, wc):
     """Solve A x = b from the guess in x (see the module docstring); k = 0: no deflation.
-    The factor (``Lptr ... Ldiag``, from ``ic0``) and the coarse data are given. Returns
-    ``(iterations, |r|_2)``; iterations < 0 when max_it was reached unconverged."""
+    The factor (``Lptr ... Ldiag``, from ``ic0``) and the coarse data are given; ``work``
+    (4, n) and ``wc`` (k) are scratch. Returns ``(iterations, |r|_2)``; iterations < 0 when
+    max_it was reached unconverged."""
     n = b.shape[0]
-    r = np.empty(n)
-    z = np.empty(n)
-    p = np.empty(n)
-    q = np.empty(n)
-    wc = np.empty(k)
+    r = work[0]
+    z = work[1]
+    p = work[2]
+    q = work[3]
     for i in prange(n):                     # r = b - A x (the matvec inline: a parallel
         s = 0.0                             # callee in a cached serial caller crashes Numba
         for m in range(indptr[i], indptr[i + 1]):   # 0.56 when loaded from the cache)
@@ -389,6 +377,7 @@ class DeflatedICC:
         self.nan = False
         self.reason = ""
         self._w = np.zeros(0)
+        self._bstart = np.zeros(0, np.int64)
         self._bufs = {}
 
     def _buf(self, name, size, dtype=np.float64):
@@ -423,7 +412,9 @@ class DeflatedICC:
                            f"(no neighbours)")
             return 0, np.nan, False
         nb = max(1, min(self.blocks, n))
-        bstart = np.array([blk * n // nb for blk in range(nb + 1)], np.int64)
+        if self._bstart.shape[0] != nb + 1 or self._bstart[-1] != n:
+            self._bstart = np.array([blk * n // nb for blk in range(nb + 1)], np.int64)
+        bstart = self._bstart
         Lptr = self._buf("Lptr", n + 1, np.int64)
         isd = self._buf("isd", n)
         ic0_pattern(indptr, indices, data, dg, self.theta, bstart, isd, Lptr)
@@ -461,8 +452,10 @@ class DeflatedICC:
                 self.k = k
                 return 0, np.inf, False
         self.k = k
+        work = self._buf("work", 4 * n).reshape(4, n)
         its, rn = dpcg(indptr, indices, data, b, sol, self.rtol, self.atol, self.max_it, agg, k,
-                       C, AZptr, AZidx, AZval, bw if k else 0, bstart, Lptr, Lidx, Lval, Ldiag)
+                       C, AZptr, AZidx, AZval, bw if k else 0, bstart, Lptr, Lidx, Lval, Ldiag,
+                       work, self._buf("wc", k))
         if its < 0:
             self.nan = not np.isfinite(rn)
             self.reason = ("NaN or inf in the iterates" if self.nan else
