@@ -49,13 +49,56 @@ def diagonal(indptr, indices, data, b, dg):
 
 
 @pjit
+def diagonal_coarse(indptr, indices, data, b, dg, isd, agg, AZa, AZv):
+    """``diagonal`` (with ``isd = diag(A)^-1/2``; 0 where diag(A) <= 0) and (A Z) by rows in
+    one pass over A: ``width = AZa.shape[1]`` entries a row (aggregate ``AZa``, value ``AZv``;
+    -1 pads). Returns (the NaN/inf count, the rows touching more than ``width``
+    aggregates)."""
+    n = indptr.shape[0] - 1
+    width = AZa.shape[1]
+    bad = 0
+    over = 0
+    for i in prange(n):
+        d = 0.0
+        nb = 0 if np.isfinite(b[i]) else 1
+        for t in range(width):
+            AZa[i, t] = -1
+            AZv[i, t] = 0.0
+        full = False
+        for p in range(indptr[i], indptr[i + 1]):
+            v = data[p]
+            j = indices[p]
+            if j == i:
+                d = v
+            if not np.isfinite(v):
+                nb += 1
+            if not full:
+                a = agg[j]
+                t = 0
+                while t < width and AZa[i, t] != a and AZa[i, t] >= 0:
+                    t += 1
+                if t == width:
+                    full = True
+                else:
+                    AZa[i, t] = a
+                    AZv[i, t] += v
+        dg[i] = d
+        isd[i] = 1.0 / np.sqrt(d) if d > 0.0 else 0.0
+        bad += nb
+        if full:
+            over += 1
+    return bad, over
+
+
+@pjit
 def ic0_pattern(indptr, indices, data, dg, theta, bstart, isd, Lptr):
     """The row pointers ``Lptr`` of the factor's strict lower part (see ``ic0``), and
     ``isd = diag(A)^-1/2``: ``Lptr[n]`` entries are to be allocated."""
     n = indptr.shape[0] - 1
     nb = bstart.shape[0] - 1
-    for i in range(n):
-        isd[i] = 1.0 / np.sqrt(dg[i])
+    if dg.shape[0]:                         # isd not given (``diagonal_coarse`` makes it)
+        for i in range(n):
+            isd[i] = 1.0 / np.sqrt(dg[i])
     for blk in prange(nb):                  # row counts into Lptr[i + 1], then their sums
         lo = bstart[blk]
         for i in range(lo, bstart[blk + 1]):
@@ -81,7 +124,7 @@ def ic0(indptr, indices, data, theta, bstart, isd, Lptr, Lidx, Lval, Ldiag, w):
     the blocks factor and solve in parallel; the deflation restores the large scales) and
     ``|A_ik| < theta sqrt(A_ii A_kk)`` (the kernel's tail: at theta = 0.02 half of the seed
     scene's entries; the factor's cost goes as the square of a row's length). L's strict
-    lower part goes to the CSR ``Lptr, Lidx, Lval``, its diagonal to ``Ldiag``; ``w`` (n,
+    lower part goes to the CSR ``Lptr, Lidx, Lval``, the inverse of its diagonal to ``Ldiag``; ``w`` (n,
     zero on entry and on return) holds a row scattered; ``Lptr`` and ``isd`` come from
     ``ic0_pattern`` (A's diagonal positive). A pivot under 1e-12 A_ii (never for an M-matrix,
     which the PPE's is) is replaced by A_ii; returns how many were."""
@@ -115,7 +158,7 @@ def _ic0_block(indptr, indices, data, theta, lo, hi, isd, Lptr, Lidx, Lval, Ldia
             s = w[k]
             for r in range(Lptr[k], Lptr[k + 1]):     # L_km, m < k, against w_m = L_im
                 s -= Lval[r] * w[Lidx[r]]
-            lik = s / Ldiag[k]
+            lik = s * Ldiag[k]
             w[k] = lik
             Lval[q] = lik
             s2 += lik * lik
@@ -123,7 +166,7 @@ def _ic0_block(indptr, indices, data, theta, lo, hi, isd, Lptr, Lidx, Lval, Ldia
         if not piv > 1e-12 * dii:
             piv = dii
             fixed += 1
-        Ldiag[i] = np.sqrt(piv)
+        Ldiag[i] = 1.0 / np.sqrt(piv)          # kept inverted: products, not divisions
         for q in range(Lptr[i], m):
             w[Lidx[q]] = 0.0
     return fixed
@@ -137,9 +180,9 @@ def ic_apply_block(lo, hi, Lptr, Lidx, Lval, Ldiag, r, z):
         s = r[i]
         for q in range(Lptr[i], Lptr[i + 1]):
             s -= Lval[q] * z[Lidx[q]]
-        z[i] = s / Ldiag[i]
+        z[i] = s * Ldiag[i]
     for i in range(hi - 1, lo - 1, -1):
-        zi = z[i] / Ldiag[i]
+        zi = z[i] * Ldiag[i]
         z[i] = zi
         for q in range(Lptr[i], Lptr[i + 1]):
             z[Lidx[q]] -= Lval[q] * zi
@@ -179,30 +222,6 @@ def aggregate(x, row_of, nrow, H, agg):
             k += 1
         agg[r] = ids[c]
     return k
-
-
-@pjit
-def coarse_rows(indptr, indices, data, agg, AZa, AZv):
-    """(A Z) by rows, ``width = AZa.shape[1]`` entries each (aggregate ``AZa``, value ``AZv``;
-    -1 pads). Returns False when a row touches more than ``width`` aggregates."""
-    n = indptr.shape[0] - 1
-    width = AZa.shape[1]
-    over = 0
-    for i in prange(n):
-        for t in range(width):
-            AZa[i, t] = -1
-            AZv[i, t] = 0.0
-        for p in range(indptr[i], indptr[i + 1]):
-            a = agg[indices[p]]
-            t = 0
-            while t < width and AZa[i, t] != a and AZa[i, t] >= 0:
-                t += 1
-            if t == width:
-                over += 1
-                break
-            AZa[i, t] = a
-            AZv[i, t] += data[p]
-    return over == 0
 
 
 @njit
@@ -282,77 +301,138 @@ def _dot(a, b):
     return s
 
 
+#: rows are split into this many fixed chunks for the parallel vector loops and their sums:
+#: partial sums are added in chunk order, so the results do not depend on the thread count
+CHUNKS = 8
+
+
 @pjit
 def dpcg(indptr, indices, data, b, x, rtol, atol, max_it, agg, k, C, AZptr, AZidx, AZval, bw,
-         bstart, Lptr, Lidx, Lval, Ldiag, work, wc):
+         bstart, cstart, Lptr, Lidx, Lval, Ldiag, work, wc, part, cpart):
     """Solve A x = b from the guess in x (see the module docstring); k = 0: no deflation.
-    The factor (``Lptr ... Ldiag``, from ``ic0``) and the coarse data are given; ``work``
-    (4, n) and ``wc`` (k) are scratch. Returns ``(iterations, |r|_2)``; iterations < 0 when
-    max_it was reached unconverged."""
+    The factor (``Lptr ... Ldiag``, from ``ic0``, on the blocks ``bstart``) and the coarse data
+    are given. Scratch: ``work`` (4, n), ``wc`` (k), ``part`` (max(blocks, chunks), 3) and
+    ``cpart`` (2, blocks, k). Returns ``(iterations, |r|_2)``; iterations < 0 when max_it was
+    reached unconverged.
+
+    Each iteration is four parallel regions and no serial pass over the rows: (1) per factor
+    block z = M^-1 r with the block's partial sums of r.z, (A Z)^T z and Z^T r; (2) per row
+    chunk p = y + beta p, y = z - Z E^-1 (A Z)^T z; (3) q = A p with p.q; (4) x += alpha p,
+    r -= alpha q with r.r. The coarse sums arrive with the factor's sweep, so
+    (r, y) = (r, z) - (E^-1 (A Z)^T z, Z^T r) needs no pass of its own. Partial sums are added
+    in block (chunk) order."""
     n = b.shape[0]
+    nb = bstart.shape[0] - 1
+    nc = cstart.shape[0] - 1
     r = work[0]
     z = work[1]
     p = work[2]
     q = work[3]
-    for i in prange(n):                     # r = b - A x (the matvec inline: a parallel
-        s = 0.0                             # callee in a cached serial caller crashes Numba
-        for m in range(indptr[i], indptr[i + 1]):   # 0.56 when loaded from the cache)
-            s += data[m] * x[indices[m]]
-        r[i] = b[i] - s
-    tol = max(rtol * np.sqrt(_dot(b, b)), atol)
+    for c in prange(nc):                    # r = b - A x, with |b|^2 (and |r|^2)
+        sb = 0.0
+        sr = 0.0
+        for i in range(cstart[c], cstart[c + 1]):
+            s = 0.0
+            for m in range(indptr[i], indptr[i + 1]):
+                s += data[m] * x[indices[m]]
+            ri = b[i] - s
+            r[i] = ri
+            sb += b[i] * b[i]
+            sr += ri * ri
+        part[c, 0] = sb
+        part[c, 1] = sr
+    bb = 0.0
+    rr = 0.0
+    for c in range(nc):
+        bb += part[c, 0]
+        rr += part[c, 1]
+    tol = max(rtol * np.sqrt(bb), atol)
     if k:
         # x += Z E^-1 Z^T r, r -= (A Z) E^-1 Z^T r
         wc[:] = 0.0
         for i in range(n):
             wc[agg[i]] += r[i]
         coarse_solve(C, bw, wc)
-        for i in range(n):
-            x[i] += wc[agg[i]]
-            s = r[i]
-            for t in range(AZptr[i], AZptr[i + 1]):
-                s -= AZval[t] * wc[AZidx[t]]
-            r[i] = s
-    rn = np.sqrt(_dot(r, r))
+        for c in prange(nc):
+            sr = 0.0
+            for i in range(cstart[c], cstart[c + 1]):
+                x[i] += wc[agg[i]]
+                s = r[i]
+                for t in range(AZptr[i], AZptr[i + 1]):
+                    s -= AZval[t] * wc[AZidx[t]]
+                r[i] = s
+                sr += s * s
+            part[c, 1] = sr
+        rr = 0.0
+        for c in range(nc):
+            rr += part[c, 1]
+    rn = np.sqrt(rr)
     if rn <= tol:
         return 0, rn
     rz_old = 1.0
     for it in range(1, max_it + 1):
-        for blk in prange(bstart.shape[0] - 1):     # z = M^-1 r, the blocks in parallel
-            ic_apply_block(bstart[blk], bstart[blk + 1], Lptr, Lidx, Lval, Ldiag, r, z)
-        if k:
-            # y = z - Z E^-1 (A Z)^T z
-            wc[:] = 0.0
-            for i in range(n):
-                zi = z[i]
-                for t in range(AZptr[i], AZptr[i + 1]):
-                    wc[AZidx[t]] += AZval[t] * zi
-            coarse_solve(C, bw, wc)
-            rz = 0.0
-            for i in range(n):
-                zi = z[i] - wc[agg[i]]
-                z[i] = zi
-                rz += r[i] * zi
-        else:
-            rz = _dot(r, z)
-        if it == 1:
-            for i in range(n):
-                p[i] = z[i]
-        else:
-            beta = rz / rz_old
-            for i in range(n):
-                p[i] = z[i] + beta * p[i]
-        rz_old = rz
-        for i in prange(n):                 # q = A p
+        for blk in prange(nb):              # (1) z = M^-1 r, the blocks in parallel
+            lo = bstart[blk]
+            hi = bstart[blk + 1]
+            ic_apply_block(lo, hi, Lptr, Lidx, Lval, Ldiag, r, z)
             s = 0.0
-            for m in range(indptr[i], indptr[i + 1]):
-                s += data[m] * p[indices[m]]
-            q[i] = s
-        alpha = rz / _dot(p, q)
+            for i in range(lo, hi):
+                s += r[i] * z[i]
+            part[blk, 0] = s
+            if k:
+                for a in range(k):
+                    cpart[0, blk, a] = 0.0
+                    cpart[1, blk, a] = 0.0
+                for i in range(lo, hi):
+                    zi = z[i]
+                    for t in range(AZptr[i], AZptr[i + 1]):
+                        cpart[0, blk, AZidx[t]] += AZval[t] * zi
+                    cpart[1, blk, agg[i]] += r[i]
+        rz = 0.0
+        for blk in range(nb):
+            rz += part[blk, 0]
+        if k:
+            for a in range(k):
+                s = 0.0
+                for blk in range(nb):
+                    s += cpart[0, blk, a]
+                wc[a] = s
+            coarse_solve(C, bw, wc)
+            for a in range(k):              # (r, Z wc): ~0 in exact arithmetic
+                s = 0.0
+                for blk in range(nb):
+                    s += cpart[1, blk, a]
+                rz -= wc[a] * s
+        beta = rz / rz_old if it > 1 else 0.0
+        rz_old = rz
+        for c in prange(nc):                # (2) p = y + beta p
+            for i in range(cstart[c], cstart[c + 1]):
+                yi = z[i] - wc[agg[i]] if k else z[i]
+                p[i] = yi + beta * p[i] if it > 1 else yi
+        for c in prange(nc):                # (3) q = A p
+            sq = 0.0
+            for i in range(cstart[c], cstart[c + 1]):
+                s = 0.0
+                for m in range(indptr[i], indptr[i + 1]):
+                    s += data[m] * p[indices[m]]
+                q[i] = s
+                sq += p[i] * s
+            part[c, 1] = sq
+        pq = 0.0
+        for c in range(nc):
+            pq += part[c, 1]
+        alpha = rz / pq
+        for c in prange(nc):                # (4) x += alpha p, r -= alpha q
+            sr = 0.0
+            for i in range(cstart[c], cstart[c + 1]):
+                x[i] += alpha * p[i]
+                ri = r[i] - alpha * q[i]
+                r[i] = ri
+                sr += ri * ri
+            part[c, 2] = sr
         rr = 0.0
-        for i in range(n):
-            x[i] += alpha * p[i]
-            r[i] -= alpha * q[i]
-            rr += r[i] * r[i]
+        for c in range(nc):
+            rr += part[c, 2]
         rn = np.sqrt(rr)
         if rn <= tol:
             return it, rn
@@ -378,6 +458,7 @@ class DeflatedICC:
         self.reason = ""
         self._w = np.zeros(0)
         self._bstart = np.zeros(0, np.int64)
+        self._cstart = np.zeros(0, np.int64)
         self._bufs = {}
 
     def _buf(self, name, size, dtype=np.float64):
@@ -401,8 +482,28 @@ class DeflatedICC:
         self.reason = ""
         self.k = 0
         self.pivots_fixed = 0
+        dim = x.shape[1]
+        agg = self._buf("agg", n, np.int64)
+        k = 0
+        bw = 0
+        if H > 0 and n:
+            k = aggregate(x, row_of, n, H, agg)
+            while k > self.max_aggregates:      # a bounded coarse solve: coarsen
+                H *= (k / self.max_aggregates) ** (1.0 / dim)
+                k = aggregate(x, row_of, n, H, agg)
+        width = 3 ** dim                    # H >= the support radius: 3 cells per axis
+        AZa = self._buf("AZa", n * width, np.int64).reshape(n, width)
+        AZv = self._buf("AZv", n * width).reshape(n, width)
         dg = self._buf("dg", n)
-        if diagonal(indptr, indices, data, b, dg):
+        isd = self._buf("isd", n)
+        fused = k > 0
+        if fused:                           # diag(A), its checks and (A Z) in one pass
+            bad, over = diagonal_coarse(indptr, indices, data, b, dg, isd, agg, AZa, AZv)
+            if over:
+                k = 0               # a row touches too many aggregates: plain IC(0) CG
+        else:
+            bad = diagonal(indptr, indices, data, b, dg)
+        if bad:
             self.nan = True
             self.reason = "NaN or inf in the matrix or the right side"
             return 0, np.nan, False
@@ -416,32 +517,19 @@ class DeflatedICC:
             self._bstart = np.array([blk * n // nb for blk in range(nb + 1)], np.int64)
         bstart = self._bstart
         Lptr = self._buf("Lptr", n + 1, np.int64)
-        isd = self._buf("isd", n)
-        ic0_pattern(indptr, indices, data, dg, self.theta, bstart, isd, Lptr)
+        # isd from diagonal_coarse where it ran (an empty dg: "given")
+        ic0_pattern(indptr, indices, data, dg[:0] if fused else dg, self.theta, bstart,
+                    isd, Lptr)
         Lidx = self._buf("Lidx", Lptr[n], np.int32)
         Lval = self._buf("Lval", Lptr[n])
         Ldiag = self._buf("Ldiag", n)
         self.pivots_fixed = ic0(indptr, indices, data, self.theta, bstart, isd, Lptr, Lidx, Lval,
                                 Ldiag, self._w)
-        dim = x.shape[1]
-        agg = self._buf("agg", n, np.int64)
-        k = 0
-        bw = 0
-        if H > 0 and n:
-            k = aggregate(x, row_of, n, H, agg)
-            while k > self.max_aggregates:      # a bounded coarse solve: coarsen
-                H *= (k / self.max_aggregates) ** (1.0 / dim)
-                k = aggregate(x, row_of, n, H, agg)
-        width = 3 ** dim                    # H >= the support radius: 3 cells per axis
-        AZa = self._buf("AZa", n * width, np.int64).reshape(n, width)
-        AZv = self._buf("AZv", n * width).reshape(n, width)
         C = np.empty((k, k))
         D = np.empty(k)
         AZptr = self._buf("AZptr", n + 1, np.int64)
         AZidx = self._buf("AZidx", n * width, np.int64)
         AZval = self._buf("AZval", n * width)
-        if k and not coarse_rows(indptr, indices, data, agg, AZa, AZv):
-            k = 0                   # a row touches too many aggregates: plain IC(0) CG
         if k:
             bw = coarse_compact(dg, agg, AZa, AZv, AZptr, AZidx, AZval, C, D)
             j = cholesky(C, D, bw)
@@ -453,9 +541,14 @@ class DeflatedICC:
                 return 0, np.inf, False
         self.k = k
         work = self._buf("work", 4 * n).reshape(4, n)
+        nc = max(1, min(CHUNKS, n))
+        if self._cstart.shape[0] != nc + 1 or self._cstart[-1] != n:
+            self._cstart = np.array([c * n // nc for c in range(nc + 1)], np.int64)
+        part = self._buf("part", 3 * max(nb, nc)).reshape(max(nb, nc), 3)
+        cpart = self._buf("cpart", 2 * nb * k).reshape(2, nb, k)
         its, rn = dpcg(indptr, indices, data, b, sol, self.rtol, self.atol, self.max_it, agg, k,
-                       C, AZptr, AZidx, AZval, bw if k else 0, bstart, Lptr, Lidx, Lval, Ldiag,
-                       work, self._buf("wc", k))
+                       C, AZptr, AZidx, AZval, bw if k else 0, bstart, self._cstart, Lptr, Lidx,
+                       Lval, Ldiag, work, self._buf("wc", k), part, cpart)
         if its < 0:
             self.nan = not np.isfinite(rn)
             self.reason = ("NaN or inf in the iterates" if self.nan else

@@ -281,12 +281,41 @@ def _anchor_clusters(x, kind, g, start, nbr, surface, row_of, reached):
     which is where an enclosed pocket's free surface would be. Rows are renumbered."""
     n, dim = x.shape
     queue = np.empty(n, np.int64)
+    # the rows connected to the seeds: sweeps in place, by descending then ascending index
+    # (rows are sorted by cell, rows of cells along the last axis: the seeds at the free
+    # surface reach the water below them in one descending sweep), until one changes nothing;
+    # a path that turns back and forth many times (a winding channel) finishes breadth first
+    # from every row reached. Measured at the seed's size: two or three sweeps, 0.1-0.15 ms
+    # against 0.45 ms breadth first (the same rows, so the same result).
+    changed = True
+    sweeps = 0
+    while changed and sweeps < 8:
+        changed = False
+        if sweeps % 2 == 0:
+            for i in range(n - 1, -1, -1):
+                if row_of[i] >= 0 and not reached[i]:
+                    for k in range(start[i + 1] - 1, start[i] - 1, -1):   # those above first
+                        if reached[nbr[k]]:
+                            reached[i] = True
+                            changed = True
+                            break
+        else:
+            for i in range(n):
+                if row_of[i] >= 0 and not reached[i]:
+                    for k in range(start[i], start[i + 1]):
+                        if reached[nbr[k]]:
+                            reached[i] = True
+                            changed = True
+                            break
+        sweeps += 1
     tail = 0
-    for i in range(n):                    # the seeds, in index order
-        if reached[i]:
-            queue[tail] = i
-            tail += 1
-    tail = _flood(0, tail, queue, start, nbr, row_of, reached)
+    if changed:
+        for i in range(n):
+            if reached[i]:
+                queue[tail] = i
+                tail += 1
+        tail = _flood(0, tail, queue, start, nbr, row_of, reached)
+        tail = 0
     scan = 0
     while True:
         # an unreached unknown: flood its cluster, pin its highest fluid particle
