@@ -25,12 +25,18 @@ def test_kernel_normalisation_and_gradient(kind, dim):
         assert kernels.w_and_f(kind, ri, h, a)[1] * ri == pytest.approx(dW, rel=1e-6)
 
 
-@pytest.mark.parametrize("dim", [2, 3])
-def test_neighbours_match_brute_force(dim):
+@pytest.mark.parametrize("dim,clump", [(2, 0), (3, 0), (2, 120)])
+def test_neighbours_match_brute_force(dim, clump):
+    """Random particles (unsorted: the rows come out of order and are sorted); ``clump`` more
+    packed within h of one point overflow the search's row capacity, which grows."""
     rng = np.random.default_rng(1)
     n = 1500 if dim == 2 else 1200
-    x = np.ascontiguousarray(rng.random((n, dim)))
+    x = rng.random((n, dim))
     h = 0.03 if dim == 2 else 0.06
+    if clump:
+        x = np.vstack([x, 0.5 + h * (rng.random((clump, dim)) - 0.5)])
+        n = x.shape[0]
+    x = np.ascontiguousarray(x)
     start, nbr, W, F = neighbors.build(x, h, kernels.WENDLAND, kernels.alpha(0, h, dim))
     pairs = cKDTree(x).query_pairs(2 * h, output_type="ndarray")
     ref = [set() for _ in range(n)]
@@ -41,6 +47,8 @@ def test_neighbours_match_brute_force(dim):
         row = nbr[start[i]:start[i + 1]]
         assert np.all(np.diff(row) > 0), "rows must be sorted"
         assert set(row.tolist()) == ref[i]
+    if clump:
+        assert np.diff(start).max() > 32 + 8      # past the first row capacity (2-D: 32)
     # cached kernel values
     i = 7
     row = nbr[start[i]:start[i + 1]]
