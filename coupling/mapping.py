@@ -80,8 +80,12 @@ def _closest_seg3(p, a, b, c, iters: int = 12):
         fp = gn + np.einsum("ij,ij->i", r, d2q)
         fp = np.where(fp > 0.1 * gn, fp, gn)  # Gauss-Newton where the curvature term misleads
         step = f / np.where(fp > 0, fp, 1.0)
-        x = np.clip(x - step, 0.0, 1.0)
-        if np.all(np.abs(step) < 1e-15):
+        x_new = np.clip(x - step, 0.0, 1.0)
+        # converged: no local coordinate moved by more than 1e-12 (of the facet's length; the
+        # step itself stays large at a clipped end, which the old test waited on for all 12)
+        done = not np.any(np.abs(x_new - x) > 1e-12)
+        x = x_new
+        if done:
             break
     N = shape_functions("seg3", x[:, None])
     q = N[:, 0:1] * a + N[:, 1:2] * b + N[:, 2:3] * c
