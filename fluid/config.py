@@ -46,6 +46,10 @@ class PPEConfig:
     # (not the step before's): the gate's first 0.04 s took 60.5 CG iterations per window
     # against 65.8
     warm_start_repeat: bool = True
+    # deflated-icc: a repeated step whose matrix has the pattern of that step's last solve
+    # keeps that solve's factor and coarse space (the wall moved by microns changes a few
+    # rows' values; the stop test is on the true residual either way)
+    reuse_repeat: bool = True
     prefix: str = "fluid_ppe_"
 
     def __post_init__(self):

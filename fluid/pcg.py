@@ -13,7 +13,8 @@ With the coarse matrix ``E = Z^T A Z`` (k x k, SPD, dense Cholesky) the method i
 
     x_0 <- x_0 + Z E^-1 Z^T (b - A x_0)          so that Z^T r_0 = 0
     z_j  = M^-1 r_j,   M = L L^T
-    y_j  = P^T z_j = z_j - Z E^-1 (A Z)^T z_j   so that Z^T A p_j = 0
+    y_j  = P^T z_j + Q r_j = z_j - Z E^-1 ((A Z)^T z_j - Z^T r_j),   Q = Z E^-1 Z^T
+                                                 (Z^T r_j = 0 in exact arithmetic: Z^T A p_j = 0)
     p_j  = y_j + beta_j p_{j-1},   beta_j = (r_j, y_j) / (r_{j-1}, y_{j-1})
     x_{j+1} = x_j + alpha_j p_j,  r_{j+1} = r_j - alpha_j A p_j,  alpha_j = (r_j, y_j)/(p_j, A p_j)
 
@@ -26,6 +27,14 @@ Per iteration the coarse work is O(n) + O(k bw); per solve the factor and E cost
 O(k bw^2), bw being E's bandwidth. Parallel loops (prange) only write disjoint entries or sum
 integers, and every floating-point sum runs in a fixed order: results are bit for bit the same
 for any thread count.
+
+A repeated step (an implicit coupling's sub-iteration: the wall moved by microns) may keep the
+last solve's factor, E and A Z when A has the same pattern (``solve(..., reuse=True)``,
+``fluid.ppe.reuse_repeat``): they then precondition a close matrix. The first guess's residual
+is formed afresh and the Q r term above corrects the coarse residual left, so the stop test is
+still on the true residual (tested: without either, CG stalls or stops on a false residual).
+On the elastic gate's first 0.16 s it kept 1,733 of 2,537 set-ups, at the same 9.6 CG
+iterations per solve.
 """
 import numpy as np
 
@@ -308,12 +317,15 @@ CHUNKS = 8
 
 @pjit
 def dpcg(indptr, indices, data, b, x, rtol, atol, max_it, agg, k, C, AZptr, AZidx, AZval, bw,
-         bstart, cstart, Lptr, Lidx, Lval, Ldiag, work, wc, part, cpart):
+         bstart, cstart, Lptr, Lidx, Lval, Ldiag, work, wc, part, cpart, stale=False):
     """Solve A x = b from the guess in x (see the module docstring); k = 0: no deflation.
     The factor (``Lptr ... Ldiag``, from ``ic0``, on the blocks ``bstart``) and the coarse data
     are given. Scratch: ``work`` (4, n), ``wc`` (k), ``part`` (max(blocks, chunks), 3) and
     ``cpart`` (2, blocks, k). Returns ``(iterations, |r|_2)``; iterations < 0 when max_it was
-    reached unconverged.
+    reached unconverged. ``stale``: E and A Z (and the factor) are a close matrix's (a
+    reused set-up): after the first guess's coarse correction its residual is formed afresh
+    (A Z would not move r with x), so that the recursive residual stays the true one; the
+    iterations' Q r term corrects the coarse residual that is left (Z^T r ~ 0, not 0).
 
     Each iteration is four parallel regions and no serial pass over the rows: (1) per factor
     block z = M^-1 r with the block's partial sums of r.z, (A Z)^T z and Z^T r; (2) per row
@@ -348,7 +360,7 @@ def dpcg(indptr, indices, data, b, x, rtol, atol, max_it, agg, k, C, AZptr, AZid
         rr += part[c, 1]
     tol = max(rtol * np.sqrt(bb), atol)
     if k:
-        # x += Z E^-1 Z^T r, r -= (A Z) E^-1 Z^T r
+        # x += Z E^-1 Z^T r, r -= (A Z) E^-1 Z^T r: Z^T r = 0, the start A-DEF2 needs
         wc[:] = 0.0
         for i in range(n):
             wc[agg[i]] += r[i]
@@ -358,11 +370,23 @@ def dpcg(indptr, indices, data, b, x, rtol, atol, max_it, agg, k, C, AZptr, AZid
             for i in range(cstart[c], cstart[c + 1]):
                 x[i] += wc[agg[i]]
                 s = r[i]
-                for t in range(AZptr[i], AZptr[i + 1]):
-                    s -= AZval[t] * wc[AZidx[t]]
+                if not stale:               # (stale: r = b - A x afresh below)
+                    for t in range(AZptr[i], AZptr[i + 1]):
+                        s -= AZval[t] * wc[AZidx[t]]
                 r[i] = s
                 sr += s * s
             part[c, 1] = sr
+        if stale:
+            for c in prange(nc):
+                sr = 0.0
+                for i in range(cstart[c], cstart[c + 1]):
+                    s = 0.0
+                    for m in range(indptr[i], indptr[i + 1]):
+                        s += data[m] * x[indices[m]]
+                    ri = b[i] - s
+                    r[i] = ri
+                    sr += ri * ri
+                part[c, 1] = sr
         rr = 0.0
         for c in range(nc):
             rr += part[c, 1]
@@ -392,13 +416,16 @@ def dpcg(indptr, indices, data, b, x, rtol, atol, max_it, agg, k, C, AZptr, AZid
         for blk in range(nb):
             rz += part[blk, 0]
         if k:
+            # wc = E^-1 ((A Z)^T z - Z^T r): y = z - Z wc = P^T z + Q r. Z^T r = 0 in exact
+            # arithmetic with E and A Z from this A; the Q r term keeps the coarse part of the
+            # residual corrected when they are a close matrix's (a reused set-up) or drift
             for a in range(k):
                 s = 0.0
                 for blk in range(nb):
-                    s += cpart[0, blk, a]
+                    s += cpart[0, blk, a] - cpart[1, blk, a]
                 wc[a] = s
             coarse_solve(C, bw, wc)
-            for a in range(k):              # (r, Z wc): ~0 in exact arithmetic
+            for a in range(k):              # (r, y) = (r, z) - (wc, Z^T r)
                 s = 0.0
                 for blk in range(nb):
                     s += cpart[1, blk, a]
@@ -459,6 +486,8 @@ class DeflatedICC:
         self._w = np.zeros(0)
         self._bstart = np.zeros(0, np.int64)
         self._cstart = np.zeros(0, np.int64)
+        self._setup = None      # the last successful solve's pattern and coarse factor
+        self.reused = False
         self._bufs = {}
 
     def _buf(self, name, size, dtype=np.float64):
@@ -470,11 +499,38 @@ class DeflatedICC:
             self._bufs[name] = a
         return a[:size]
 
-    def solve(self, indptr, indices, data, b, sol, x, row_of, H):
+    def solve(self, indptr, indices, data, b, sol, x, row_of, H, reuse=False):
         """Solve into ``sol`` (holding the guess); rows sit at ``x[row_of >= 0]``.
         Returns ``(iterations, residual, converged)``; not converged, with ``singular`` set,
-        where the coarse matrix shows A singular."""
+        where the coarse matrix shows A singular.
+
+        ``reuse``: the matrix is a slight change of the last one solved (a repeated step), so
+        the last solve's factor and coarse space precondition it when its pattern is the same
+        (``reused`` tells whether they did); only the values of A and b are read then."""
         n = b.shape[0]
+        self.reused = False
+        last = self._setup
+        if (reuse and last is not None and last["n"] == n and np.array_equal(last["indptr"], indptr)
+                and np.array_equal(last["indices"], indices)):
+            self.reused = True
+            self.singular = False
+            self.nan = False
+            self.reason = ""
+            self.k = k = last["k"]
+            bstart, cstart = self._bstart, self._cstart
+            nb, nc = bstart.shape[0] - 1, cstart.shape[0] - 1
+            Lptr = self._bufs["Lptr"][:n + 1]
+            nL = Lptr[n]
+            part = self._buf("part", 3 * max(nb, nc)).reshape(max(nb, nc), 3)
+            cpart = self._buf("cpart", 2 * nb * k).reshape(2, nb, k)
+            its, rn = dpcg(indptr, indices, data, b, sol, self.rtol, self.atol, self.max_it,
+                           self._bufs["agg"][:n], k, last["C"], self._bufs["AZptr"][:n + 1],
+                           self._bufs["AZidx"], self._bufs["AZval"], last["bw"], bstart, cstart,
+                           Lptr, self._bufs["Lidx"][:nL], self._bufs["Lval"][:nL],
+                           self._bufs["Ldiag"][:n], self._buf("work", 4 * n).reshape(4, n),
+                           self._buf("wc", k), part, cpart, True)
+            return self._finish(its, rn)
+        self._setup = None
         if self._w.shape[0] < n:
             self._w = np.zeros(n)
         self.singular = False
@@ -549,6 +605,12 @@ class DeflatedICC:
         its, rn = dpcg(indptr, indices, data, b, sol, self.rtol, self.atol, self.max_it, agg, k,
                        C, AZptr, AZidx, AZval, bw if k else 0, bstart, self._cstart, Lptr, Lidx,
                        Lval, Ldiag, work, self._buf("wc", k), part, cpart)
+        if its >= 0:        # kept for a repeat of this step (the buffers hold the rest)
+            self._setup = {"n": n, "indptr": indptr.copy(), "indices": indices.copy(), "k": k,
+                           "C": C, "bw": bw if k else 0}
+        return self._finish(its, rn)
+
+    def _finish(self, its, rn):
         if its < 0:
             self.nan = not np.isfinite(rn)
             self.reason = ("NaN or inf in the iterates" if self.nan else

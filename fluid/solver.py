@@ -116,6 +116,8 @@ class SPHSolver:
         self.timings = {k: 0.0 for k in PHASES}
         self.ppe_iterations = 0
         self.ppe_solves = 0
+        self.ppe_reuses = 0       # repeated solves preconditioned by the step's last factor
+        self._ppe_key = None      # (step, dt) of the last PPE solve
         self.last_ppe_iterations = 0
         self._pairs = {}
         self._buffers: dict[str, np.ndarray] = {}
@@ -336,6 +338,7 @@ class SPHSolver:
         self._bidx.clear()
         if not repeat:
             self._ppe_hints.clear()
+            self._ppe_key = None          # a restart solves afresh: bit-identical continuation
         else:
             # neighbour_skin "auto" keeps a skin from now on, and PPE solves keep hints; the
             # steps before the one restored are not repeated again
@@ -461,8 +464,12 @@ class SPHSolver:
             why = ""
             if kind == "deflated-icc":
                 self._pc_kind = kind
+                # a sub-iteration repeating the step last solved: that solve's preconditioner
+                reuse = (cfg.ppe.reuse_repeat and self._repeated
+                         and self._ppe_key == (self.step_count, dt))
                 its, resid, ok = self._dicc.solve(indptr, indices, data, b, sol, self.x, row_of,
-                                                  cfg.ppe.deflation_spacing * self.dx)
+                                                  cfg.ppe.deflation_spacing * self.dx, reuse)
+                self.ppe_reuses += self._dicc.reused
                 # as KSP reasons: CONVERGED_RTOL, DIVERGED_BREAKDOWN (singular),
                 # DIVERGED_NANORINF, DIVERGED_ITS
                 d = self._dicc
@@ -489,6 +496,7 @@ class SPHSolver:
             self.last_ppe_iterations = its
             self.ppe_iterations += its
             self.ppe_solves += 1
+            self._ppe_key = (self.step_count, dt)
             if reason < 0:
                 raise FluidDivergence(
                     f"PPE did not converge at step {self.step_count + 1}, t = {self.t + dt:.5g} s, "

@@ -172,3 +172,42 @@ def test_three_d_still_water_agrees_with_petsc_icc():
     rho_g_H = 1000 * 9.81 * 0.06
     assert abs(p.max() - rho_g_H) < 0.03 * rho_g_H
     assert np.abs(p - ref).max() < 1e-3 * rho_g_H
+
+
+def test_a_repeated_solve_reuses_the_preconditioner_only_for_the_same_pattern():
+    """``reuse``: a matrix with the last solve's pattern and slightly changed values (a wall
+    moved by microns) is preconditioned by the last factor and coarse space, and still meets
+    the tolerance on its own true residual; another pattern, or no ``reuse``, sets up afresh."""
+    A, x = _sph_like_laplacian()
+    b = 1.0 + np.sin(3 * x[:, 0]) * x[:, 1]
+    s = DeflatedICC(1e-6, 0.0, 1000)
+    rows = np.arange(len(b))
+    sol = np.zeros(len(b))
+    its0, _, ok = s.solve(A.indptr, A.indices, A.data, b, sol, x, rows, 0.05, reuse=True)
+    assert ok and not s.reused                        # nothing to reuse yet
+    # the couplings changed by ~1e-4 (symmetric), the diagonal as before: an M-matrix still
+    D = sp.diags(A.diagonal())
+    Wt = (D - A).tocsr()
+    Wt.data *= 1.0 + 1e-4 * np.random.default_rng(5).normal(size=Wt.data.size)
+    Wt = (Wt + Wt.T) * 0.5
+    A2 = (sp.diags(A.diagonal() + np.asarray((Wt - (D - A)).sum(axis=1)).ravel()) - Wt).tocsr()
+    A2.sort_indices()
+    assert np.array_equal(A2.indptr, A.indptr) and np.array_equal(A2.indices, A.indices)
+    sol2 = np.zeros(len(b))
+    its, res, ok = s.solve(A2.indptr, A2.indices, A2.data, b, sol2, x, rows, 0.05, reuse=True)
+    assert ok and s.reused
+    assert np.linalg.norm(b - A2 @ sol2) <= 1e-6 * np.linalg.norm(b) * 1.01
+    assert its <= its0 + 2                            # the old factor serves as well
+    fresh = np.zeros(len(b))
+    its_f, _, _ = s.solve(A2.indptr, A2.indices, A2.data, b, fresh, x, rows, 0.05)
+    assert not s.reused
+    assert np.linalg.norm(sol2 - fresh) <= 1e-4 * np.linalg.norm(fresh)
+    # another pattern (an entry dropped): set up afresh
+    A3 = A2.tolil()
+    A3[0, 1] = 0.0
+    A3[1, 0] = 0.0
+    A3 = A3.tocsr()
+    A3.eliminate_zeros()
+    A3.sort_indices()
+    s.solve(A3.indptr, A3.indices, A3.data, b, np.zeros(len(b)), x, rows, 0.05, reuse=True)
+    assert not s.reused

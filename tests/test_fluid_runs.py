@@ -165,8 +165,13 @@ def test_repeated_step_starts_its_ppe_from_its_own_last_solution():
     assert s.last_ppe_iterations == its0 and np.array_equal(s.p, p0)
     s.load_state(st, repeat=True)
     searches = s.neighbour_builds["searches"]
+    reuses = s.ppe_reuses
     s.step()   # the first repeat: from now on solves keep hints and searches a skin (same pairs)
-    assert s.last_ppe_iterations == its0 and np.array_equal(s.p, p0)
+    # ... and its PPE keeps the factor of this step's last solve (the same matrix here): the
+    # same iterations, the same pressure to rounding (its first residual is formed afresh)
+    assert s.ppe_reuses == reuses + 1
+    assert s.last_ppe_iterations == its0
+    assert np.abs(s.p - p0).max() <= 1e-12 * np.abs(p0).max()
     s.load_state(st, repeat=True)
     s.step()
     assert s.last_ppe_iterations < its0
