@@ -499,14 +499,15 @@ class DeflatedICC:
             self._bufs[name] = a
         return a[:size]
 
-    def solve(self, indptr, indices, data, b, sol, x, row_of, H, reuse=False):
+    def solve(self, indptr, indices, data, b, sol, x, row_of, H, reuse=False, keep=True):
         """Solve into ``sol`` (holding the guess); rows sit at ``x[row_of >= 0]``.
         Returns ``(iterations, residual, converged)``; not converged, with ``singular`` set,
         where the coarse matrix shows A singular.
 
         ``reuse``: the matrix is a slight change of the last one solved (a repeated step), so
         the last solve's factor and coarse space precondition it when its pattern is the same
-        (``reused`` tells whether they did); only the values of A and b are read then."""
+        (``reused`` tells whether they did); only the values of A and b are read then.
+        ``keep``: remember this solve's pattern for such a repeat (a copy of A's pattern)."""
         n = b.shape[0]
         self.reused = False
         last = self._setup
@@ -605,7 +606,7 @@ class DeflatedICC:
         its, rn = dpcg(indptr, indices, data, b, sol, self.rtol, self.atol, self.max_it, agg, k,
                        C, AZptr, AZidx, AZval, bw if k else 0, bstart, self._cstart, Lptr, Lidx,
                        Lval, Ldiag, work, self._buf("wc", k), part, cpart)
-        if its >= 0:        # kept for a repeat of this step (the buffers hold the rest)
+        if its >= 0 and keep:   # kept for a repeat of this step (the buffers hold the rest)
             self._setup = {"n": n, "indptr": indptr.copy(), "indices": indices.copy(), "k": k,
                            "C": C, "bw": bw if k else 0}
         return self._finish(its, rn)

@@ -465,10 +465,11 @@ class SPHSolver:
             if kind == "deflated-icc":
                 self._pc_kind = kind
                 # a sub-iteration repeating the step last solved: that solve's preconditioner
-                reuse = (cfg.ppe.reuse_repeat and self._repeated
-                         and self._ppe_key == (self.step_count, dt))
+                # (remembered only once steps are repeated: a copy of A's pattern)
+                keep = cfg.ppe.reuse_repeat and self._repeated
+                reuse = keep and self._ppe_key == (self.step_count, dt)
                 its, resid, ok = self._dicc.solve(indptr, indices, data, b, sol, self.x, row_of,
-                                                  cfg.ppe.deflation_spacing * self.dx, reuse)
+                                                  cfg.ppe.deflation_spacing * self.dx, reuse, keep)
                 self.ppe_reuses += self._dicc.reused
                 # as KSP reasons: CONVERGED_RTOL, DIVERGED_BREAKDOWN (singular),
                 # DIVERGED_NANORINF, DIVERGED_ITS
