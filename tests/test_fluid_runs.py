@@ -165,15 +165,12 @@ def test_repeated_step_starts_its_ppe_from_its_own_last_solution():
     assert s.last_ppe_iterations == its0 and np.array_equal(s.p, p0)
     s.load_state(st, repeat=True)
     searches = s.neighbour_builds["searches"]
-    reuses = s.ppe_reuses
     s.step()   # the first repeat: from now on solves keep hints and searches a skin (same pairs)
-    # ... and its PPE keeps the factor of this step's last solve (the same matrix here): the
-    # same iterations, the same pressure to rounding (its first residual is formed afresh)
-    assert s.ppe_reuses == reuses + 1
-    assert s.last_ppe_iterations == its0
-    assert np.abs(s.p - p0).max() <= 1e-12 * np.abs(p0).max()
+    assert s.last_ppe_iterations == its0 and np.array_equal(s.p, p0)
+    assert s.ppe_reuses == 0       # nothing kept before steps were repeated
     s.load_state(st, repeat=True)
-    s.step()
+    s.step()   # ... and keep their factor: this repeat is preconditioned by the last one's
+    assert s.ppe_reuses == 1
     assert s.last_ppe_iterations < its0
     scale = np.abs(p0).max()
     assert np.abs(s.p - p0).max() < 1e-3 * scale
