@@ -340,56 +340,48 @@ def dpcg(indptr, indices, data, b, x, rtol, atol, max_it, agg, k, C, AZptr, AZid
     z = work[1]
     p = work[2]
     q = work[3]
-    for c in prange(nc):                    # r = b - A x, with |b|^2 (and |r|^2)
-        sb = 0.0
-        sr = 0.0
-        for i in range(cstart[c], cstart[c + 1]):
-            s = 0.0
-            for m in range(indptr[i], indptr[i + 1]):
-                s += data[m] * x[indices[m]]
-            ri = b[i] - s
-            r[i] = ri
-            sb += b[i] * b[i]
-            sr += ri * ri
-        part[c, 0] = sb
-        part[c, 1] = sr
     bb = 0.0
     rr = 0.0
-    for c in range(nc):
-        bb += part[c, 0]
-        rr += part[c, 1]
-    tol = max(rtol * np.sqrt(bb), atol)
-    if k:
-        # x += Z E^-1 Z^T r, r -= (A Z) E^-1 Z^T r: Z^T r = 0, the start A-DEF2 needs
-        wc[:] = 0.0
-        for i in range(n):
-            wc[agg[i]] += r[i]
-        coarse_solve(C, bw, wc)
-        for c in prange(nc):
+    for ps in range(2 if stale and k else 1):
+        for c in prange(nc):                # r = b - A x, with |b|^2 and |r|^2
+            sb = 0.0
             sr = 0.0
             for i in range(cstart[c], cstart[c + 1]):
-                x[i] += wc[agg[i]]
-                s = r[i]
-                if not stale:               # (stale: r = b - A x afresh below)
-                    for t in range(AZptr[i], AZptr[i + 1]):
-                        s -= AZval[t] * wc[AZidx[t]]
-                r[i] = s
-                sr += s * s
+                s = 0.0
+                for m in range(indptr[i], indptr[i + 1]):
+                    s += data[m] * x[indices[m]]
+                ri = b[i] - s
+                r[i] = ri
+                sb += b[i] * b[i]
+                sr += ri * ri
+            part[c, 0] = sb
             part[c, 1] = sr
-        if stale:
+        bb = 0.0
+        rr = 0.0
+        for c in range(nc):
+            bb += part[c, 0]
+            rr += part[c, 1]
+        if ps == 0 and k:
+            # x += Z E^-1 Z^T r, r -= (A Z) E^-1 Z^T r: Z^T r = 0, the start A-DEF2 needs
+            # (stale: the second pass forms r = b - A x afresh instead)
+            wc[:] = 0.0
+            for i in range(n):
+                wc[agg[i]] += r[i]
+            coarse_solve(C, bw, wc)
             for c in prange(nc):
                 sr = 0.0
                 for i in range(cstart[c], cstart[c + 1]):
-                    s = 0.0
-                    for m in range(indptr[i], indptr[i + 1]):
-                        s += data[m] * x[indices[m]]
-                    ri = b[i] - s
-                    r[i] = ri
-                    sr += ri * ri
+                    x[i] += wc[agg[i]]
+                    s = r[i]
+                    for t in range(AZptr[i], AZptr[i + 1]):
+                        s -= AZval[t] * wc[AZidx[t]]
+                    r[i] = s
+                    sr += s * s
                 part[c, 1] = sr
-        rr = 0.0
-        for c in range(nc):
-            rr += part[c, 1]
+            rr = 0.0
+            for c in range(nc):
+                rr += part[c, 1]
+    tol = max(rtol * np.sqrt(bb), atol)
     rn = np.sqrt(rr)
     if rn <= tol:
         return 0, rn
