@@ -48,8 +48,11 @@ class PPEConfig:
     warm_start_repeat: bool = True
     # deflated-icc: a repeated step whose matrix has the pattern of that step's last solve
     # keeps that solve's factor and coarse space (the wall moved by microns changes a few
-    # rows' values; the stop test is on the true residual either way)
-    reuse_repeat: bool = True
+    # rows' values; the stop test is on the true residual either way). Off by default: on the
+    # gate it cut the PPE phase by ~10 % a window, but the 1-element mesh of the gate's mesh
+    # study diverged at 0.375 s with it (1 of 4 runs with perturbed PPE tolerances; 0 of 4
+    # without): a marginal scene's trajectory changed within the solver tolerance
+    reuse_repeat: bool = False
     prefix: str = "fluid_ppe_"
 
     def __post_init__(self):

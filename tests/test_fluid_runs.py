@@ -4,7 +4,7 @@ import json
 import numpy as np
 import pytest
 
-from fluid.config import FluidConfig
+from fluid.config import FluidConfig, PPEConfig
 from fluid.geometry import SceneBuilder
 from fluid.solver import FluidDivergence, FluidState, SPHSolver
 from workflows import dam_break, hydrostatic
@@ -153,8 +153,9 @@ def test_repeated_step_starts_its_ppe_from_its_own_last_solution():
     """load_state(repeat=True), as an implicit coupling's sub-iteration calls it: the repeated
     PPE starts from the last solution of the same step, so it needs fewer iterations and gives
     the same pressure to the solver's tolerance; the neighbour search (skin "auto") is reused.
-    A plain load_state (no hint) repeats the first solve bit for bit."""
-    s = _tiny_solver()
+    A plain load_state (no hint) repeats the first solve bit for bit. With
+    ``fluid.ppe.reuse_repeat`` a repeat also keeps the step's last factor."""
+    s = _tiny_solver(ppe=PPEConfig(reuse_repeat=True))
     for _ in range(20):
         s.step()
     st = s.save_state()
