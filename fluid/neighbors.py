@@ -115,9 +115,9 @@ def _r2(xi0, xi1, xi2, x, j, dim):
 
 
 @pjit
-def _search(x, h, reach, ncell, cid, cell_start, order, cap, count, slab):
-    """Pass 1: the neighbours j of each particle i (r_ij < 2h, j != i) from the (2 reach + 1)^d
-    cells around its cell, into ``slab[i, :cap]`` in ascending order; ``count[i]`` is their
+def _search(x, h, ncell, cid, cell_start, order, cap, count, slab):
+    """Pass 1: the neighbours j of each particle i (r_ij < 2h, j != i) from the 3^d cells
+    around its cell, into ``slab[i, :cap]`` in ascending order; ``count[i]`` is their
     number, also when it exceeds ``cap`` (then the caller grows ``cap`` and repeats).
     x_i is held in scalars (dim <= 3) and r^2 summed as (x_i - x_j)_0^2 + ...: a loop over a
     run-time ``dim`` here took twice as long (2.9 against 1.4-1.9 ms at 7,800 particles).
@@ -133,19 +133,19 @@ def _search(x, h, reach, ncell, cid, cell_start, order, cap, count, slab):
         cx = c % ncell[0]
         cy = (c // ncell[0]) % ncell[1] if dim > 1 else 0
         cz = c // (ncell[0] * ncell[1]) if dim > 2 else 0
-        z0 = max(cz - reach, 0) if dim > 2 else 0
-        z1 = min(cz + reach, ncell[2] - 1) if dim > 2 else 0
+        z0 = max(cz - 1, 0) if dim > 2 else 0
+        z1 = min(cz + 1, ncell[2] - 1) if dim > 2 else 0
         xi0 = x[i, 0]
         xi1 = x[i, 1] if dim > 1 else 0.0
         xi2 = x[i, 2] if dim > 2 else 0.0
         m = 0
         for kz in range(z0, z1 + 1):
-            for dy in range(-reach, reach + 1):
+            for dy in range(-1, 2):
                 ky = cy + dy
                 if ky < 0 or ky >= ncell[1]:
                     continue
-                kx0 = max(cx - reach, 0)
-                kx1 = min(cx + reach, ncell[0] - 1)
+                kx0 = max(cx - 1, 0)
+                kx1 = min(cx + 1, ncell[0] - 1)
                 base = (kz * ncell[1] + ky) * ncell[0]
                 # cells kx0..kx1 of this row are contiguous in the sorted order
                 for s in range(cell_start[base + kx0], cell_start[base + kx1 + 1]):
@@ -235,11 +235,6 @@ def _filter_pack(x, h, a, kind, slab, ccount, start, nbr, W, F):
                 s += 1
 
 
-#: the search's cells have side 2h / SEARCH_REACH and it scans (2 SEARCH_REACH + 1)^dim of them
-#: (measured at the seed's size, branch-free search: 1 takes 1.3 ms, 2 and 3 1.4 ms)
-SEARCH_REACH = 1
-
-
 def _csr_arrays(out, npair):
     if out.get("nbr") is None or out["nbr"].shape[0] < npair:
         size = int(npair * 1.1) + 16             # grows rarely: the pair count drifts slowly
@@ -306,8 +301,7 @@ def _filter(x, h, kernel_kind, alpha_value, out, n):
 def _search_slab(x, h, kernel_kind, out, n):
     """Pass 1 into ``out["slab"]`` (grown until every row fits); returns the counts."""
     out["searches"] = out.get("searches", 0) + 1
-    reach = SEARCH_REACH
-    cell = 2.0 * h / reach
+    cell = 2.0 * h        # (cells of h or 2h/3, 5 or 7 a row, took 1.4 ms against 1.3)
     lo, ncell, cid, cell_start, order = cell_sort(x, cell)
     count = np.empty(n, np.int64)
     cap = out.get("cap", 32 if x.shape[1] == 2 else 96)
@@ -316,7 +310,7 @@ def _search_slab(x, h, kernel_kind, out, n):
         if slab is None or slab.shape[0] < n or slab.shape[1] != cap:
             slab = np.empty((max(n, 16), cap), np.int32)
             out["slab"] = slab
-        _search(x, h, reach, ncell, cid, cell_start, order, cap, count, slab)
+        _search(x, h, ncell, cid, cell_start, order, cap, count, slab)
         most = int(count.max()) if n else 0
         if most <= cap:
             break

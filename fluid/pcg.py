@@ -43,17 +43,20 @@ from fluid.jit import njit, pjit, prange
 
 
 @pjit
-def diagonal(indptr, indices, data, b, dg):
-    """dg = diag(A); returns how many entries of A and b are NaN or inf."""
+def diagonal(indptr, indices, data, b, dg, isd):
+    """dg = diag(A) and isd = diag(A)^-1/2 (0 where diag(A) <= 0); returns how many entries
+    of A and b are NaN or inf."""
     bad = 0
     for i in prange(indptr.shape[0] - 1):
-        dg[i] = 0.0
+        d = 0.0
         nb = 0 if np.isfinite(b[i]) else 1
         for p in range(indptr[i], indptr[i + 1]):
             if indices[p] == i:
-                dg[i] = data[p]
+                d = data[p]
             if not np.isfinite(data[p]):
                 nb += 1
+        dg[i] = d
+        isd[i] = 1.0 / np.sqrt(d) if d > 0.0 else 0.0
         bad += nb
     return bad
 
@@ -101,14 +104,12 @@ def diagonal_coarse(indptr, indices, data, b, dg, isd, agg, AZa, AZv):
 
 
 @pjit
-def ic0_pattern(indptr, indices, data, dg, theta, bstart, isd, Lptr):
-    """The row pointers ``Lptr`` of the factor's strict lower part (see ``ic0``), and
-    ``isd = diag(A)^-1/2``: ``Lptr[n]`` entries are to be allocated."""
+def ic0_pattern(indptr, indices, data, theta, bstart, isd, Lptr):
+    """The row pointers ``Lptr`` of the factor's strict lower part (see ``ic0``; ``isd =
+    diag(A)^-1/2`` from ``diagonal`` or ``diagonal_coarse``): ``Lptr[n]`` entries are to be
+    allocated."""
     n = indptr.shape[0] - 1
     nb = bstart.shape[0] - 1
-    if dg.shape[0]:                         # isd not given (``diagonal_coarse`` makes it)
-        for i in range(n):
-            isd[i] = 1.0 / np.sqrt(dg[i])
     for blk in prange(nb):                  # row counts into Lptr[i + 1], then their sums
         lo = bstart[blk]
         for i in range(lo, bstart[blk + 1]):
@@ -301,14 +302,6 @@ def coarse_solve(C, bw, w):
         for m in range(i + 1, min(k, i + bw + 1)):
             s -= C[m, i] * w[m]
         w[i] = s / C[i, i]
-
-
-@njit
-def _dot(a, b):
-    s = 0.0
-    for i in range(a.shape[0]):
-        s += a[i] * b[i]
-    return s
 
 
 #: rows are split into this many fixed chunks for the parallel vector loops and their sums:
@@ -504,26 +497,14 @@ class DeflatedICC:
         n = b.shape[0]
         self.reused = False
         last = self._setup
-        if (reuse and last is not None and last["n"] == n and np.array_equal(last["indptr"], indptr)
+        if (reuse and last is not None and np.array_equal(last["indptr"], indptr)
                 and np.array_equal(last["indices"], indices)):
             self.reused = True
             self.singular = False
             self.nan = False
             self.reason = ""
-            self.k = k = last["k"]
-            bstart, cstart = self._bstart, self._cstart
-            nb, nc = bstart.shape[0] - 1, cstart.shape[0] - 1
-            Lptr = self._bufs["Lptr"][:n + 1]
-            nL = Lptr[n]
-            part = self._buf("part", 3 * max(nb, nc)).reshape(max(nb, nc), 3)
-            cpart = self._buf("cpart", 2 * nb * k).reshape(2, nb, k)
-            its, rn = dpcg(indptr, indices, data, b, sol, self.rtol, self.atol, self.max_it,
-                           self._bufs["agg"][:n], k, last["C"], self._bufs["AZptr"][:n + 1],
-                           self._bufs["AZidx"], self._bufs["AZval"], last["bw"], bstart, cstart,
-                           Lptr, self._bufs["Lidx"][:nL], self._bufs["Lval"][:nL],
-                           self._bufs["Ldiag"][:n], self._buf("work", 4 * n).reshape(4, n),
-                           self._buf("wc", k), part, cpart, True)
-            return self._finish(its, rn)
+            self.k = last["pre"][1]
+            return self._finish(*self._cg(indptr, indices, data, b, sol, last["pre"], True))
         self._setup = None
         if self._w.shape[0] < n:
             self._w = np.zeros(n)
@@ -546,13 +527,12 @@ class DeflatedICC:
         AZv = self._buf("AZv", n * width).reshape(n, width)
         dg = self._buf("dg", n)
         isd = self._buf("isd", n)
-        fused = k > 0
-        if fused:                           # diag(A), its checks and (A Z) in one pass
+        if k:                               # diag(A), its checks and (A Z) in one pass
             bad, over = diagonal_coarse(indptr, indices, data, b, dg, isd, agg, AZa, AZv)
             if over:
                 k = 0               # a row touches too many aggregates: plain IC(0) CG
         else:
-            bad = diagonal(indptr, indices, data, b, dg)
+            bad = diagonal(indptr, indices, data, b, dg, isd)
         if bad:
             self.nan = True
             self.reason = "NaN or inf in the matrix or the right side"
@@ -567,16 +547,14 @@ class DeflatedICC:
             self._bstart = np.array([blk * n // nb for blk in range(nb + 1)], np.int64)
         bstart = self._bstart
         Lptr = self._buf("Lptr", n + 1, np.int64)
-        # isd from diagonal_coarse where it ran (an empty dg: "given")
-        ic0_pattern(indptr, indices, data, dg[:0] if fused else dg, self.theta, bstart,
-                    isd, Lptr)
+        ic0_pattern(indptr, indices, data, self.theta, bstart, isd, Lptr)
         Lidx = self._buf("Lidx", Lptr[n], np.int32)
         Lval = self._buf("Lval", Lptr[n])
         Ldiag = self._buf("Ldiag", n)
         self.pivots_fixed = ic0(indptr, indices, data, self.theta, bstart, isd, Lptr, Lidx, Lval,
                                 Ldiag, self._w)
-        C = np.empty((k, k))
-        D = np.empty(k)
+        C = self._buf("C", k * k).reshape(k, k)
+        D = self._buf("D", k)
         AZptr = self._buf("AZptr", n + 1, np.int64)
         AZidx = self._buf("AZidx", n * width, np.int64)
         AZval = self._buf("AZval", n * width)
@@ -590,19 +568,28 @@ class DeflatedICC:
                 self.k = k
                 return 0, np.inf, False
         self.k = k
-        work = self._buf("work", 4 * n).reshape(4, n)
         nc = max(1, min(CHUNKS, n))
         if self._cstart.shape[0] != nc + 1 or self._cstart[-1] != n:
             self._cstart = np.array([c * n // nc for c in range(nc + 1)], np.int64)
+        # the preconditioner: what dpcg needs besides A, b and the guess
+        pre = (agg, k, C, AZptr, AZidx, AZval, bw if k else 0, bstart, self._cstart, Lptr,
+               Lidx, Lval, Ldiag)
+        its, rn = self._cg(indptr, indices, data, b, sol, pre, False)
+        if its >= 0 and keep:   # for a repeat of this step (pre's buffers are left as they are)
+            self._setup = {"indptr": indptr.copy(), "indices": indices.copy(), "pre": pre}
+        return self._finish(its, rn)
+
+    def _cg(self, indptr, indices, data, b, sol, pre, stale):
+        """``dpcg`` with the preconditioner ``pre`` and this object's scratch arrays."""
+        n = b.shape[0]
+        agg, k, C, AZptr, AZidx, AZval, bw, bstart, cstart, Lptr, Lidx, Lval, Ldiag = pre
+        nb, nc = bstart.shape[0] - 1, cstart.shape[0] - 1
         part = self._buf("part", 3 * max(nb, nc)).reshape(max(nb, nc), 3)
         cpart = self._buf("cpart", 2 * nb * k).reshape(2, nb, k)
-        its, rn = dpcg(indptr, indices, data, b, sol, self.rtol, self.atol, self.max_it, agg, k,
-                       C, AZptr, AZidx, AZval, bw if k else 0, bstart, self._cstart, Lptr, Lidx,
-                       Lval, Ldiag, work, self._buf("wc", k), part, cpart)
-        if its >= 0 and keep:   # kept for a repeat of this step (the buffers hold the rest)
-            self._setup = {"n": n, "indptr": indptr.copy(), "indices": indices.copy(), "k": k,
-                           "C": C, "bw": bw if k else 0}
-        return self._finish(its, rn)
+        return dpcg(indptr, indices, data, b, sol, self.rtol, self.atol, self.max_it, agg, k, C,
+                    AZptr, AZidx, AZval, bw, bstart, cstart, Lptr, Lidx, Lval, Ldiag,
+                    self._buf("work", 4 * n).reshape(4, n), self._buf("wc", k), part, cpart,
+                    stale)
 
     def _finish(self, its, rn):
         if its < 0:
