@@ -419,6 +419,10 @@ class SPHSolver:
         sph.predictor(self.x, self.v, self.p, self.kind, self.start, self.nbr, self.W, self.F,
                       self.V, cfg.rho0, cfg.nu, nu_t, eta2, self.g, dt, self.w_dx, self.W0,
                       cfg.gradient == "corrected", self.gscale, vstar, divr, L, rho, gradC)
+        if cfg.wall_model == "log-law":
+            self.wall_tau = self._work("wall_tau", (n,))
+            sph.wall_function(self.x, self.v, self.kind, self.start, self.nbr, self.W, self.F,
+                              self.V, cfg.nu, nu_t, eta2, self.dx, dt, vstar, self.wall_tau)
         t2 = time.perf_counter()
         tm["predictor"] += t2 - t1
 

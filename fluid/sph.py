@@ -134,6 +134,113 @@ def eddy_viscosity(x, v, kind, start, nbr, F, V, cs_dx2, out):
         out[i] = cs_dx2 * math.sqrt(2.0 * s2)
 
 
+#: the log law of the wall for a hydraulically smooth wall, u/u_tau = ln(E y+)/kappa
+#: (von Karman's kappa and E = 9.793, B = ln(E)/kappa = 5.57, as in OpenFOAM's wall functions);
+#: below y+ = LAM_YPLUS (where the log law meets u+ = y+) the shear is the laminar one
+KAPPA = 0.41
+LOG_E = 9.793
+LAM_YPLUS = 11.53
+
+
+@njit
+def log_law_utau(U, y, nu):
+    r"""Friction velocity u_tau of a smooth wall for a tangential speed U at wall distance y::
+
+        U / u_tau = ln(E y u_tau / nu) / kappa   (y+ = y u_tau / nu >= 11.53), else
+        u_tau^2 = nu U / y                        (the viscous sublayer, u+ = y+)
+
+    Newton on f(u) = u ln(E y u / nu) - kappa U from the laminar value, which is a lower
+    bound of the log-law root (f is increasing and convex for E y u/nu > 1/e)."""
+    if U <= 0.0 or y <= 0.0:
+        return 0.0
+    ul = math.sqrt(nu * U / y)
+    if y * ul / nu < LAM_YPLUS:
+        return ul
+    u = ul
+    for _ in range(30):
+        lg = math.log(LOG_E * y * u / nu)
+        f = u * lg - KAPPA * U
+        du = f / (lg + 1.0)
+        u -= du
+        if abs(du) <= 1e-12 * u:
+            break
+    return u
+
+
+@pjit
+def wall_function(x, v, kind, start, nbr, W, F, V, nu, nu_t, eta2, dx, dt, vstar, tau):
+    r"""Log-law wall shear on the fluid particles next to a wall (``wall_model = "log-law"``).
+
+    SPH at dx ~ mm cannot resolve a turbulent wall layer (y+ of the first particle ~ 50-150
+    in a dam break), so the no-slip viscous sum there gives a laminar shear. For a fluid
+    particle i whose distance to the wall surface is y < dx (the first layer; wall particles
+    sit on cell centres, so the surface is dx/2 beyond the nearest wall particle along the
+    wall normal n = sum_w x_iw W_iw / |...|), the wall pairs' viscous term is replaced by
+
+        a_i = - (u_tau^2 / dx) t,   t = u_t / |u_t|,   u_t = (v_i - v_w) - ((v_i - v_w) . n) n
+
+    (the wall shear rho u_tau^2 acting on the particle's face of length dx, its mass
+    rho dx^d over dx^(d-1); u_tau from ``log_law_utau`` at (|u_t|, y); v_w the nearest wall
+    particle's velocity), capped so that one step cannot reverse u_t. Edits ``vstar`` of those
+    particles in place (the predictor's wall-pair viscous sum taken out again); ``tau``:
+    u_tau^2 there (kinematic wall shear, m^2/s^2), 0 elsewhere."""
+    n, dim = x.shape
+    for i in prange(n):
+        tau[i] = 0.0
+        if kind[i] != 0:
+            continue
+        nrm = np.zeros(dim)
+        lam = np.zeros(dim)
+        wmax = 0.0
+        jn = -1
+        nti = nu_t[i]
+        for k in range(start[i], start[i + 1]):
+            j = nbr[k]
+            if kind[j] == 0:
+                continue
+            r2 = 0.0
+            for d in range(dim):
+                r2 += (x[i, d] - x[j, d]) ** 2
+            visc = V * (2.0 * nu + 2.0 * nti) * F[k] * r2 / (r2 + eta2)
+            for d in range(dim):
+                nrm[d] += (x[i, d] - x[j, d]) * W[k]
+                lam[d] += visc * (v[i, d] - v[j, d])
+            if W[k] > wmax:
+                wmax = W[k]
+                jn = j
+        if jn < 0:
+            continue
+        nn = 0.0
+        for d in range(dim):
+            nn += nrm[d] * nrm[d]
+        if nn <= 0.0:
+            continue
+        nn = math.sqrt(nn)
+        dist = 0.0
+        un = 0.0
+        for d in range(dim):
+            nrm[d] /= nn
+            dist += (x[i, d] - x[jn, d]) * nrm[d]
+            un += (v[i, d] - v[jn, d]) * nrm[d]
+        y = dist - 0.5 * dx
+        if not (0.0 < y < dx):
+            continue
+        ut = np.empty(dim)
+        U = 0.0
+        for d in range(dim):
+            ut[d] = v[i, d] - v[jn, d] - un * nrm[d]
+            U += ut[d] * ut[d]
+        U = math.sqrt(U)
+        if U <= 0.0:
+            continue
+        u_tau = log_law_utau(U, y, nu)
+        t2 = u_tau * u_tau
+        dv = min(dt * t2 / dx, U)
+        for d in range(dim):
+            vstar[i, d] -= dt * lam[d] + dv * ut[d] / U
+        tau[i] = t2
+
+
 @pjit
 def predictor_nd(x, v, p, kind, start, nbr, W, F, V, rho0, nu, nu_t, eta2, g, dt, w_dx, W0, correct, gscale,
               vstar, divr, L, rho, gradC):

@@ -296,3 +296,63 @@ def test_2d_sweeps_equal_the_general_kernels_bit_for_bit(correct):
             outs.append((pp, xn, vn, gd))
         assert all(np.array_equal(u, w) for u, w in zip(*outs))
         assert (outs[0][3].sum() > 0) == (gap > 0)
+
+
+def test_log_law_friction_velocity():
+    """u_tau solves U/u_tau = ln(E y u_tau/nu)/kappa above y+ = 11.53 and is the laminar
+    sqrt(nu U / y) below; the two meet there (u+ = y+ = 11.53 on both branches)."""
+    nu = 1.0e-6
+    for U, y in [(1.5, 7e-4), (0.3, 2e-3), (3.0, 1.4e-3)]:
+        ut = sph.log_law_utau(U, y, nu)
+        assert y * ut / nu > sph.LAM_YPLUS
+        assert U / ut == pytest.approx(np.log(sph.LOG_E * y * ut / nu) / sph.KAPPA, rel=1e-10)
+    U, y = 1e-3, 5e-4                                   # y+ ~ 0.7: viscous sublayer
+    assert sph.log_law_utau(U, y, nu) == pytest.approx(np.sqrt(nu * U / y), rel=1e-14)
+    assert np.log(sph.LOG_E * sph.LAM_YPLUS) / sph.KAPPA == pytest.approx(sph.LAM_YPLUS, rel=2e-3)
+    assert sph.log_law_utau(0.0, y, nu) == 0.0
+
+
+def test_log_law_wall_function_shears_only_the_first_layer():
+    """A water layer sliding at U over the bed: the first particle row (y = dx/2) loses
+    dt u_tau^2/dx (its laminar wall-pair viscous term replaced), the rows above keep the
+    predictor's value; a bed moving with the water exerts no shear."""
+    dx, U, dt, nu = 0.002, 1.2, 1e-4, 1e-6
+    cfg = FluidConfig(dx=dx, nu=nu, wall_model="log-law")
+    sb = SceneBuilder(dx)
+    sb.tank(0.2, 0.04, cfg.wall_layers)
+    sb.fluid_block((0.0, 0.0), (0.2, 0.02))
+    s = SPHSolver(cfg, sb.build(), domain=((-1, -1), (1, 1)))
+    n = s.n_particles
+    fl = s.kind == 0
+    s.v[:] = 0.0
+    s.v[fl, 0] = U
+    eta2 = 0.01 * s.h ** 2
+    v_nu, v_0 = _geometry_nu(s, nu, dt, eta2), _geometry_nu(s, 0.0, dt, eta2)
+    out = v_nu.copy()
+    tau = np.empty(n)
+    sph.wall_function(s.x, s.v, s.kind, s.start, s.nbr, s.W, s.F, s.V, nu, np.zeros(n), eta2,
+                      dx, dt, out, tau)
+    mid = fl & (np.abs(s.x[:, 0] - 0.1) < 0.05)         # away from the side walls
+    first = mid & (np.abs(s.x[:, 1] - 0.5 * dx) < 1e-9)
+    above = mid & (s.x[:, 1] > dx)
+    assert first.sum() > 20 and above.sum() > 100
+    ut = sph.log_law_utau(U, 0.5 * dx, nu)
+    assert np.allclose(tau[first], ut ** 2, rtol=1e-12)
+    assert np.allclose(out[first, 0], v_0[first, 0] - dt * ut ** 2 / dx, rtol=0, atol=1e-13)
+    assert np.allclose(out[first, 1], v_0[first, 1], rtol=0, atol=1e-13)
+    assert np.array_equal(out[above], v_nu[above]) and not tau[above].any()
+    assert not np.allclose(v_nu[first, 0], v_0[first, 0], rtol=0, atol=1e-12)  # there was a laminar term
+    s.v[~fl, 0] = U                                     # the bed moves with the water
+    out = _geometry_nu(s, nu, dt, eta2)
+    sph.wall_function(s.x, s.v, s.kind, s.start, s.nbr, s.W, s.F, s.V, nu, np.zeros(n), eta2,
+                      dx, dt, out, tau)
+    assert not tau[first].any()
+
+
+def _geometry_nu(s, nu, dt, eta2):
+    n = s.n_particles
+    vs = np.zeros((n, 2))
+    sph.predictor(s.x, s.v, s.p, s.kind, s.start, s.nbr, s.W, s.F, s.V, 1000.0, nu, np.zeros(n), eta2,
+                  np.zeros(2), dt, s.w_dx, s.W0, False, 1.0, vs, np.zeros(n), np.zeros((n, 2, 2)),
+                  np.zeros(n), np.zeros((n, 2)))
+    return vs
