@@ -272,10 +272,12 @@ def build(x, h, kernel_kind, alpha_value, out=None, skin=0.0, ids=None):
             out["reuses"] = out.get("reuses", 0) + 1
             return _filter(x, h, kernel_kind, alpha_value, out, n)
         out["ccount"] = _search_slab(x, h + 0.5 * skin, kernel_kind, out, n)
+        out.pop("x_filt", None)                   # new candidates: filter them all
         out["x_ref"], out["ids_ref"] = x.copy(), np.array(ids, copy=True)
         out["skin"], out["h"] = skin, h
         return _filter(x, h, kernel_kind, alpha_value, out, n)
     out.pop("x_ref", None)
+    out.pop("x_filt", None)
     count = _search_slab(x, h, kernel_kind, out, n)
     start = np.zeros(n + 1, np.int64)
     np.cumsum(count, out=start[1:])
@@ -285,9 +287,97 @@ def build(x, h, kernel_kind, alpha_value, out=None, skin=0.0, ids=None):
     return start, nbr[:npair], W[:npair], F[:npair]
 
 
+@njit
+def _moved(x, x_last, mark):
+    """mark[i] = 1 where x_i differs from x_last_i (bit for bit), else 0; returns how many."""
+    n, dim = x.shape
+    m = 0
+    for i in range(n):
+        mk = 0
+        for d in range(dim):
+            if x[i, d] != x_last[i, d]:
+                mk = 1
+        mark[i] = mk
+        m += mk
+    return m
+
+
+@njit
+def _refilter(x, h, a, kind, slab, ccount, start, nbr, W, F, mark, dirty):
+    """Rows ``_filter`` would change when only the particles marked moved: those of the moved
+    particles and of their candidates (candidacy is symmetric), filtered again in place.
+    Returns False, with nothing written, when one of them gains or loses a pair (the CSR
+    layout changes: filter them all)."""
+    n, dim = x.shape
+    r2max = 4.0 * h * h
+    nd = 0
+    for i in range(n):
+        if mark[i] == 1:
+            mark[i] = 2                     # (a candidate marked 3 is not expanded)
+            dirty[nd] = i
+            nd += 1
+            for k in range(ccount[i]):
+                j = slab[i, k]
+                if mark[j] == 0:
+                    mark[j] = 3             # a candidate of a moved particle: its row changes
+                    dirty[nd] = j
+                    nd += 1
+    for q in range(nd):
+        i = dirty[q]
+        xi0 = x[i, 0]
+        xi1 = x[i, 1] if dim > 1 else 0.0
+        xi2 = x[i, 2] if dim > 2 else 0.0
+        m = 0
+        for k in range(ccount[i]):
+            if _r2(xi0, xi1, xi2, x, slab[i, k], dim) < r2max:
+                m += 1
+        if m != start[i + 1] - start[i]:
+            return False
+    for q in range(nd):
+        i = dirty[q]
+        xi0 = x[i, 0]
+        xi1 = x[i, 1] if dim > 1 else 0.0
+        xi2 = x[i, 2] if dim > 2 else 0.0
+        s = start[i]
+        for k in range(ccount[i]):
+            j = slab[i, k]
+            r2 = _r2(xi0, xi1, xi2, x, j, dim)
+            if r2 < r2max:
+                w, f = w_and_f(kind, math.sqrt(r2), h, a)
+                nbr[s] = j
+                W[s] = w
+                F[s] = f
+                s += 1
+    return True
+
+
+#: the partial re-filter applies while at most this fraction of the particles moved
+REFILTER_FRACTION = 0.125
+
+
 def _filter(x, h, kernel_kind, alpha_value, out, n):
-    """CSR rows within 2h from the candidate slab of the last search."""
+    """CSR rows within 2h from the candidate slab of the last search.
+
+    When the last filter ran on the same candidates and only a few particles moved since (an
+    implicit coupling's repeated step: the fluid restored bit for bit, the wall moved by
+    microns), only their rows and their candidates' rows are filtered again, in place; the
+    result is the same as a full filter's."""
     ccount = out["ccount"]
+    last = out.get("x_filt")
+    if last is not None and last.shape == x.shape and out.get("filt_h") == h:
+        mark = out["mark"]
+        moved = _moved(x, last, mark)
+        start = out["start_filt"]
+        npair = int(start[-1])
+        nbr, W, F = out["nbr"], out["W"], out["F"]
+        if moved == 0:
+            return start, nbr[:npair], W[:npair], F[:npair]
+        if moved <= REFILTER_FRACTION * n and _refilter(
+                x, h, alpha_value, kernel_kind, out["slab"], ccount, start, nbr, W, F, mark,
+                out["dirty"]):
+            out["refilters"] = out.get("refilters", 0) + 1
+            last[:] = x
+            return start, nbr[:npair], W[:npair], F[:npair]
     count = np.empty(n, np.int64)
     _filter_count(x, h, out["slab"], ccount, count)
     start = np.zeros(n + 1, np.int64)
@@ -295,6 +385,8 @@ def _filter(x, h, kernel_kind, alpha_value, out, n):
     npair = int(start[-1])
     nbr, W, F = _csr_arrays(out, npair)
     _filter_pack(x, h, alpha_value, kernel_kind, out["slab"], ccount, start, nbr, W, F)
+    out["x_filt"], out["start_filt"], out["filt_h"] = x.copy(), start, h
+    out["mark"], out["dirty"] = np.empty(n, np.int8), np.empty(n, np.int64)
     return start, nbr[:npair], W[:npair], F[:npair]
 
 

@@ -57,6 +57,47 @@ def test_neighbours_match_brute_force(dim, clump):
     assert np.allclose(W[start[i]:start[i + 1]], [kernels.w_and_f(0, ri, h, a)[0] for ri in r])
 
 
+def test_neighbour_refilter_of_a_few_moved_particles_gives_the_same_pairs():
+    """Within one search's skin, a build where only a few particles moved since the last
+    filter (an implicit coupling's repeated step) filters only the rows they touch, in place,
+    and returns what a fresh search returns; a move that makes or breaks a pair, or one of
+    many particles, filters all rows; no move returns the last rows."""
+    rng = np.random.default_rng(5)
+    n, h, skin = 1200, 0.03, 0.01
+    x = np.ascontiguousarray(rng.random((n, 2)))
+    ids = np.arange(n)
+    a = kernels.alpha(0, h, 2)
+    out = {}
+    fresh = lambda y: [c.copy() for c in neighbors.build(y, h, kernels.WENDLAND, a)]
+    same = lambda got, y: all(np.array_equal(g, f) for g, f in zip(got, fresh(y)))
+    neighbors.build(x, h, kernels.WENDLAND, a, out, skin=skin, ids=ids)
+    y = x.copy()
+    for trial in range(3):                     # a few particles move by microns
+        k = rng.choice(n, 20, replace=False)
+        y[k] += 1e-6 * rng.normal(size=(20, 2))
+        got = neighbors.build(y, h, kernels.WENDLAND, a, out, skin=skin, ids=ids)
+        assert same(got, y) and out["refilters"] == trial + 1
+    got = [c.copy() for c in neighbors.build(y, h, kernels.WENDLAND, a, out, skin=skin, ids=ids)]
+    assert same(got, y) and out["refilters"] == 3          # nothing moved
+    # a particle moved just inside the 2h circle of one just outside it (by under skin/2): a
+    # new pair
+    t = cKDTree(y)
+    band = t.query_pairs(2 * h + 0.25 * skin) - t.query_pairs(2 * h)
+    i, j = min(band)
+    dij = np.linalg.norm(y[j] - y[i])
+    y[i] += (dij - 2 * h + 1e-5) * (y[j] - y[i]) / dij
+    assert np.linalg.norm(y[i] - y[j]) < 2 * h
+    got = neighbors.build(y, h, kernels.WENDLAND, a, out, skin=skin, ids=ids)
+    assert same(got, y) and out["refilters"] == 3 and out["searches"] == 1
+    y[:n // 2] += 1e-7                          # many moved: a full filter
+    got = neighbors.build(y, h, kernels.WENDLAND, a, out, skin=skin, ids=ids)
+    assert same(got, y) and out["refilters"] == 3 and out["searches"] == 1
+    k = rng.choice(n, 5, replace=False)         # and the partial path again after it
+    y[k] -= 1e-6
+    got = neighbors.build(y, h, kernels.WENDLAND, a, out, skin=skin, ids=ids)
+    assert same(got, y) and out["refilters"] == 4
+
+
 def test_neighbour_skin_reuses_the_search_and_gives_the_same_pairs():
     """A Verlet skin: a build after moves of under skin/2 reuses the last search (filtering its
     candidates again) and returns exactly what a fresh search returns; a larger move, or the
