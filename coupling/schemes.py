@@ -275,6 +275,8 @@ class Scheme:
             "remaps": self.remaps,
             "dt_min": self.dt_min, "dt_last": self.dt, "dt_changes": self.dt_changes,
         }
+        if getattr(self.cfg, "acceleration", None) == "iqn-ils" and hasattr(self, "iqn_fallbacks"):
+            d["iqn_fallbacks"] = self.iqn_fallbacks
         if self.uses_solid:
             e = self.reports[-1].solid_energy if self.reports else self.solid_energy0
             de = e - self.solid_energy0
@@ -378,13 +380,21 @@ class SerialImplicit(Scheme):
       ``time_windows_reused`` windows give the least-squares alpha = argmin |V alpha + r_k| and
       x <- H(x_k) + W alpha (the first iteration of the first window: constant omega0). Reused
       pairs carry the interface Jacobian (mostly added mass, nearly constant in time) from
-      window to window. IQN-ILS iterates on u alone: the wall velocity follows the guess by
-      Newmark's rule v = 2 (u - u_n)/dt - v_n, and the first guess is u_n + dt v_n.
+      window to window. IQN-ILS iterates on u alone; with ``wall_velocity = "structure"`` the
+      wall velocity follows the guess by Newmark's rule v = 2 (u - u_n)/dt - v_n and the
+      first guess is u_n + dt v_n; with ``"displacement"`` (the default, where the fluid's
+      wall velocity follows from u alone) the window starts from the extrapolated guess as the
+      other accelerations do. A quasi-Newton step after a window's first that raises the
+      residual (a start from rest, secants from a flow that has changed) hands the rest of the
+      window to Aitken from omega0 (``iqn_fallbacks`` in the summary); the secant pairs of
+      those iterations are kept.
       Measured: on a smooth (linear) added-mass problem 2.0 iterations per window against
-      Aitken's 4.0 (tests/test_coupling_schemes.py); on the SPH elastic gate it did *worse*
-      than Aitken (windows unconverged after 30 iterations, the fluid diverged at t = 5 ms):
-      the particle fluid's response to the wall is not smooth enough for secants, so
-      ``aitken`` stays the default.
+      Aitken's 4.0 (tests/test_coupling_schemes.py). On the SPH elastic gate (dt 2e-4, 0.4 s),
+      with 4 windows reused: 2.52 sub-iterations a window against Aitken's 3.42 (first guess
+      u_n + dt v_n, 8 windows reused and no fallback, as before: the fluid diverged at
+      t = 9 ms); on the sabo scene through the impact 2.84 against 4.26. Where Aitken needs
+      ~2 (the gate at dt 1e-4) IQN-ILS takes ~10 % more and leaves a noisier force. The
+      library default stays ``aitken``; the gate and sabo scenes take ``iqn-ils``.
     """
 
     name = "serial-implicit"
@@ -398,6 +408,7 @@ class SerialImplicit(Scheme):
         self._du_last, self._dt_last = None, None     # the last window's increment (extrapolation)
         self._du_prev, self._dt_prev = None, None     # the one before (second order)
         self._omega_last = None                       # the last window's final Aitken omega
+        self.iqn_fallbacks = 0                        # IQN-ILS windows finished by Aitken
 
     def _iqn_update(self, r, u, V_new, W_new):
         """x_{k+1} = H(x_k) + W alpha, alpha = argmin |V alpha + r| (None: no pairs yet)."""
@@ -428,8 +439,9 @@ class SerialImplicit(Scheme):
         u0, v0, F0_nodes = self.u, self.v, self.force_nodes
         up0, _, th0 = self._wall(u0)
         ug, vg = self.u.copy(), self.v.copy()    # guess: the last accepted values
-        if cfg.acceleration == "iqn-ils":        # ... moved on at their velocity (consistent
-            ug = ug + self.window_dt * vg        # with vg(ug) below: vg = v0 here)
+        if cfg.acceleration == "iqn-ils" and cfg.wall_velocity == "structure":
+            ug = ug + self.window_dt * vg        # ... moved on at their velocity (consistent
+            #                                      with vg(ug) below: vg = v0 here)
         elif cfg.extrapolation_order >= 1 and self._du_last is not None:
             # ... moved on by the last window's increment (preCICE's first-order extrapolation,
             # on displacements alone: Newmark's v carries a period-2 mode), scaled to this dt;
@@ -442,7 +454,8 @@ class SerialImplicit(Scheme):
             else:
                 ug = ug + dt * rate
         r_old, omega = None, cfg.initial_relaxation
-        u_old = None
+        s_old, u_old = None, None
+        iqn_on = True
         V_new, W_new = [], []
         if getattr(self, "_iqn_dt", self.window_dt) != self.window_dt:
             self._iqn_history.clear()     # the interface Jacobian depends on dt
@@ -481,11 +494,20 @@ class SerialImplicit(Scheme):
                 break
             # relax
             if cfg.acceleration == "iqn-ils":
-                if r_old is not None:
-                    V_new.append(r - r_old)
+                if u_old is not None:        # a secant pair of H, however x moved
+                    V_new.append(r - s_old)
                     W_new.append(u - u_old)
+                s_old, u_old = r, u
+                if iqn_on and k > 2 and res > log[-2]:
+                    # a quasi-Newton step after the window's first raised the residual (a start
+                    # from rest, a changed flow): Aitken, from omega_0, for the rest of the
+                    # window (the first step may: measured on the gate, falling back there too
+                    # took 3.99 sub-iterations a window against 2.45)
+                    iqn_on, r_old = False, None
+                    self.iqn_fallbacks += 1
+            if cfg.acceleration == "iqn-ils" and iqn_on:
                 x_new = self._iqn_update(r, u, V_new, W_new)
-                r_old, u_old = r, u
+                r_old = r
                 omega = math.nan
                 if x_new is None:
                     omega = cfg.initial_relaxation

@@ -502,3 +502,23 @@ def test_extrapolation_scales_with_a_changed_window_dt(order):
     first = [log[0] for log in s.iteration_log]
     k = next(i for i, r in enumerate(s.reports) if r.t > 0.05 + 1e-12)   # the first halved window
     assert first[k] <= 3.0 * float(np.median(first[2:k]))
+
+
+def test_iqn_ils_starts_from_the_extrapolated_guess():
+    """With the displacement-consistent wall velocity (the default) an IQN-ILS window starts
+    from the quadratic extrapolation, as Aitken's do (measured median first residual 0.0026 of
+    the window's move), not from u_n + dt v_n (0.089, still used with the structure's own
+    wall velocity, on which IQN's velocity guess depends); the same converged answer."""
+    first, u = {}, {}
+    for wv, acc in (("displacement", "aitken"), ("displacement", "iqn-ils"), ("structure", "iqn-ils")):
+        fl, so = added_mass_case()
+        s = make_scheme(cfg(scheme="serial-implicit", acceleration=acc, convergence=1e-8,
+                            wall_velocity=wv, time_windows_reused=4, **{"max-iterations": 100}),
+                        fl, so)
+        s.run(windows=50)
+        first[wv, acc] = float(np.median([log[0] for log in s.iteration_log[2:]]))
+        u[wv, acc] = s.u.copy()
+    assert first["displacement", "iqn-ils"] == pytest.approx(first["displacement", "aitken"], rel=1e-6)
+    assert first["displacement", "iqn-ils"] < 0.1 * first["structure", "iqn-ils"]
+    ref = u["displacement", "aitken"]
+    np.testing.assert_allclose(u["displacement", "iqn-ils"], ref, rtol=0, atol=1e-6 * np.abs(ref).max())

@@ -95,3 +95,22 @@ def test_a_value_for_a_table_is_a_config_error(tmp_path, capsys):
     """--set fluid.ppe=3 (a number where the [fluid.ppe] table goes): exit 2 naming it."""
     assert elastic_gate.main(BASE + ["--set", "fluid.ppe=3", "--output-dir", str(tmp_path)]) == 2
     assert "[fluid.ppe] must be a table, got 3" in capsys.readouterr().err
+
+
+def test_iqn_ils_hands_a_window_to_aitken_when_its_step_raises_the_residual(tmp_path):
+    """The scene's IQN-ILS, from rest (the first windows, where the secants of the windows
+    before describe a flow that has changed): a quasi-Newton step that raises the residual
+    hands the window to Aitken, and every window converges, to within the coupling tolerance
+    of Aitken's free end."""
+    tips = {}
+    for acc in ("iqn-ils", "aitken"):
+        out = tmp_path / acc
+        assert elastic_gate.main(BASE + ["--max-steps", "15", "--output-dir", str(out),
+                                         "--set", "output.png=false", "--set", "output.snapshot_dt=0",
+                                         "--set", f"coupling.acceleration={acc}"]) == 0
+        c = json.loads((out / "summary.json").read_text())["coupling_summary"]
+        assert c["unconverged_windows"] == 0
+        if acc == "iqn-ils":
+            assert c["iqn_fallbacks"] >= 1
+        tips[acc] = np.loadtxt(out / "gate_tip.csv", delimiter=",", comments="#", skiprows=2)[-1, 1:]
+    assert np.abs(tips["iqn-ils"] - tips["aitken"]).max() <= 0.01 * np.abs(tips["aitken"]).max()
