@@ -393,8 +393,9 @@ class SerialImplicit(Scheme):
       with 4 windows reused: 2.52 sub-iterations a window against Aitken's 3.42 (first guess
       u_n + dt v_n, 8 windows reused and no fallback, as before: the fluid diverged at
       t = 9 ms); on the sabo scene through the impact 2.84 against 4.26. Where Aitken needs
-      ~2 (the gate at dt 1e-4) IQN-ILS takes ~10 % more and leaves a noisier force. The
-      library default stays ``aitken``; the gate and sabo scenes take ``iqn-ils``.
+      ~2 (the gate at dt 1e-4) both take the same (2.18 against 2.23), and IQN-ILS leaves a
+      noisier force (its step-to-step change 3.7 against 2.4 N/m rms). The library default
+      stays ``aitken``; the gate and sabo scenes take ``iqn-ils``.
     """
 
     name = "serial-implicit"
