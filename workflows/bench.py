@@ -174,14 +174,22 @@ def speed_accuracy(out: Path):
     return rows
 
 
-def coupled_bench(out: Path, sabo_steps: int, gate_steps: int):
+def coupled_bench(out: Path, sabo_steps: int, gate_steps: int, rounds: int = 2):
     """Wall time per step of the sabo scene (1 cm, ~7,865 particles) from t = 0 through the
     impact, fluid-only against one-way, explicit and implicit two-way, and of the elastic gate
-    (implicit, Aitken). Each run is its own process; ``coupled_bench.csv``."""
-    rows = []
-    runs = [("sabo_dam", c, sabo_steps) for c in ("none", "one-way", "explicit", "implicit")]
-    runs.append(("elastic_gate", "implicit", gate_steps))
-    for scene, c, steps in runs:
+    (its scene's implicit coupling). Each run is its own process; ``coupled_bench.csv``.
+
+    The machine's speed drifts by up to 1.5x within minutes, so the sabo schemes run in
+    ``rounds`` rounds, every other one in reverse order (none, one-way, explicit, implicit,
+    then implicit, ..., none): a drift linear in time adds the same to every scheme's mean.
+    ``ms_per_step`` is that mean, ``ms_per_step_runs`` each round's figure."""
+    sabo = ("none", "one-way", "explicit", "implicit")
+    order = []
+    for k in range(max(1, rounds)):
+        order += [("sabo_dam", c, sabo_steps, k) for c in (sabo if k % 2 == 0 else sabo[::-1])]
+    order.append(("elastic_gate", "implicit", gate_steps, 0))
+    by = {}
+    for scene, c, steps, k in order:
         d = out / f"{scene}_{c}"
         cmd = [sys.executable, "-m", f"workflows.{scene}", "--coupling", c, "--max-steps", str(steps),
                "--output-dir", str(d), "--set", "output.progress=false", "--set", "output.png=false",
@@ -192,14 +200,19 @@ def coupled_bench(out: Path, sabo_steps: int, gate_steps: int):
         except (OSError, ValueError):
             print(f"  {scene} {c}: no summary (rc {r.returncode}) {r.stderr[-500:]}", file=sys.stderr)
             continue
-        row = dict(scene=scene, coupling=c, steps=s["steps"], t_end=s["t_end"],
-                   particles=s["particles"], ms_per_step=s["ms_per_step"],
-                   iterations_mean=s.get("coupling_iterations_mean"), status=s["status"],
-                   error=s.get("error"))
-        rows.append(row)
-        print(f"  {scene} {c}: {row['ms_per_step']:.1f} ms/step over {row['steps']} steps "
-              f"(t = {row['t_end']:.3f} s), {row['iterations_mean']} iterations, {row['status']}",
-              flush=True)
+        row = by.setdefault((scene, c), dict(
+            scene=scene, coupling=c, steps=s["steps"], t_end=s["t_end"], particles=s["particles"],
+            runs=[], iterations_mean=s.get("coupling_iterations_mean"), status=s["status"],
+            error=s.get("error")))
+        row["runs"].append(s["ms_per_step"])
+        print(f"  {scene} {c}: {s['ms_per_step']:.1f} ms/step over {s['steps']} steps "
+              f"(t = {s['t_end']:.3f} s), {s.get('coupling_iterations_mean')} iterations, "
+              f"{s['status']}", flush=True)
+    rows = list(by.values())
+    for r in rows:
+        ok = [v for v in r["runs"] if v]
+        r["ms_per_step"] = float(np.mean(ok)) if ok else None
+        r["ms_per_step_runs"] = " ".join(f"{v:.4g}" for v in r["runs"])
     base = {r["scene"]: r["ms_per_step"] for r in rows if r["coupling"] == "none"}
     expl = {r["scene"]: r["ms_per_step"] for r in rows if r["coupling"] == "explicit"}
     for r in rows:
@@ -207,11 +220,15 @@ def coupled_bench(out: Path, sabo_steps: int, gate_steps: int):
         r["vs_fluid_only"] = r["ms_per_step"] / b if b and r["ms_per_step"] else None
         e = expl.get(r["scene"])
         r["vs_explicit"] = r["ms_per_step"] / e if e and r["ms_per_step"] else None
+        if len(r["runs"]) > 1 or r["vs_fluid_only"] is not None:
+            ratio = f", {r['vs_fluid_only']:.2f}x fluid-only" if r["vs_fluid_only"] else ""
+            print(f"  {r['scene']} {r['coupling']}: mean {r['ms_per_step']:.1f} ms/step "
+                  f"({r['ms_per_step_runs']}){ratio}", flush=True)
     keys = ["scene", "coupling", "steps", "t_end", "particles", "ms_per_step", "vs_fluid_only",
-            "vs_explicit", "iterations_mean", "status", "error"]
+            "vs_explicit", "iterations_mean", "status", "error", "ms_per_step_runs"]
     with open(out / "coupled_bench.csv", "w") as f:
-        f.write("# coupled runs from t = 0: wall ms per fluid step (JIT warm-up excluded), "
-                "ratios to fluid-only and to explicit two-way\n")
+        f.write("# coupled runs from t = 0: wall ms per fluid step (JIT warm-up excluded; the mean of "
+                "the rounds, run in alternating order), ratios to fluid-only and to explicit two-way\n")
         f.write(",".join(keys) + "\n")
         for r in rows:
             f.write(",".join("" if r[k] is None else (f"{r[k]:.4g}" if isinstance(r[k], float) else
