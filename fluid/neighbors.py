@@ -214,25 +214,31 @@ def _filter_count(x, h, slab, ccount, count):
         count[i] = m
 
 
+@njit(inline="always")
+def _pack_row(i, x, h, a, kind, slab, ccount, start, nbr, W, F):
+    """Row i of the CSR from its candidates within 2h (order kept), with W and F of each pair."""
+    dim = x.shape[1]
+    r2max = 4.0 * h * h
+    xi0 = x[i, 0]
+    xi1 = x[i, 1] if dim > 1 else 0.0
+    xi2 = x[i, 2] if dim > 2 else 0.0
+    s = start[i]
+    for k in range(ccount[i]):
+        j = slab[i, k]
+        r2 = _r2(xi0, xi1, xi2, x, j, dim)
+        if r2 < r2max:
+            w, f = w_and_f(kind, math.sqrt(r2), h, a)
+            nbr[s] = j
+            W[s] = w
+            F[s] = f
+            s += 1
+
+
 @pjit
 def _filter_pack(x, h, a, kind, slab, ccount, start, nbr, W, F):
     """The CSR rows from the candidates within 2h (order kept), with W and F of each pair."""
-    n, dim = x.shape
-    r2max = 4.0 * h * h
-    for i in prange(n):
-        xi0 = x[i, 0]
-        xi1 = x[i, 1] if dim > 1 else 0.0
-        xi2 = x[i, 2] if dim > 2 else 0.0
-        s = start[i]
-        for k in range(ccount[i]):
-            j = slab[i, k]
-            r2 = _r2(xi0, xi1, xi2, x, j, dim)
-            if r2 < r2max:
-                w, f = w_and_f(kind, math.sqrt(r2), h, a)
-                nbr[s] = j
-                W[s] = w
-                F[s] = f
-                s += 1
+    for i in prange(x.shape[0]):
+        _pack_row(i, x, h, a, kind, slab, ccount, start, nbr, W, F)
 
 
 def _csr_arrays(out, npair):
@@ -334,20 +340,7 @@ def _refilter(x, h, a, kind, slab, ccount, start, nbr, W, F, mark, dirty):
         if m != start[i + 1] - start[i]:
             return False
     for q in range(nd):
-        i = dirty[q]
-        xi0 = x[i, 0]
-        xi1 = x[i, 1] if dim > 1 else 0.0
-        xi2 = x[i, 2] if dim > 2 else 0.0
-        s = start[i]
-        for k in range(ccount[i]):
-            j = slab[i, k]
-            r2 = _r2(xi0, xi1, xi2, x, j, dim)
-            if r2 < r2max:
-                w, f = w_and_f(kind, math.sqrt(r2), h, a)
-                nbr[s] = j
-                W[s] = w
-                F[s] = f
-                s += 1
+        _pack_row(dirty[q], x, h, a, kind, slab, ccount, start, nbr, W, F)
     return True
 
 
