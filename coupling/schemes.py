@@ -384,9 +384,9 @@ class SerialImplicit(Scheme):
       wall velocity follows the guess by Newmark's rule v = 2 (u - u_n)/dt - v_n and the
       first guess is u_n + dt v_n; with ``"displacement"`` (the default, where the fluid's
       wall velocity follows from u alone) the window starts from the extrapolated guess as the
-      other accelerations do. A quasi-Newton step after a window's first that raises the
-      residual (a start from rest, secants from a flow that has changed) hands the rest of the
-      window to Aitken from omega0 (``iqn_fallbacks`` in the summary); the secant pairs of
+      other accelerations do. A residual above the one before, from the window's third on (a
+      quasi-Newton step raised it: a start from rest, secants from a flow that has changed),
+      hands the rest of the window to Aitken from omega0 (``iqn_fallbacks`` in the summary); the secant pairs of
       those iterations are kept.
       Measured: on a smooth (linear) added-mass problem 2.0 iterations per window against
       Aitken's 4.0 (tests/test_coupling_schemes.py). On the SPH elastic gate (dt 2e-4, 0.4 s),
@@ -500,10 +500,11 @@ class SerialImplicit(Scheme):
                     W_new.append(u - u_old)
                 s_old, u_old = r, u
                 if iqn_on and k > 2 and res > log[-2]:
-                    # a quasi-Newton step after the window's first raised the residual (a start
-                    # from rest, a changed flow): Aitken, from omega_0, for the rest of the
-                    # window (the first step may: measured on the gate, falling back there too
-                    # took 3.99 sub-iterations a window against 2.45)
+                    # the window's third or a later residual is above the one before (a
+                    # quasi-Newton step raised it: a start from rest, a changed flow): Aitken,
+                    # from omega_0, for the rest of the window (the second may be above the
+                    # first: measured on the gate, falling back there too took 3.99
+                    # sub-iterations a window against 2.45)
                     iqn_on, r_old = False, None
                     self.iqn_fallbacks += 1
             if cfg.acceleration == "iqn-ils" and iqn_on:
@@ -533,8 +534,12 @@ class SerialImplicit(Scheme):
             r_old = r
             ug = ug + omega * r
             # the velocity guess follows the relaxed displacement with Newmark's sensitivity
-            # dv/du = 2/dt; the correction vanishes at convergence (vg -> the solid's v)
-            vg = v + (2.0 / self.window_dt) * (ug - u)
+            # dv/du = 2/dt; the correction vanishes at convergence (vg -> the solid's v);
+            # after an IQN-ILS fallback, IQN's rule, so that the kept secants stay of one map
+            if cfg.acceleration == "iqn-ils":
+                vg = (2.0 / self.window_dt) * (ug - u0) - v0
+            else:
+                vg = v + (2.0 / self.window_dt) * (ug - u)
         # accept
         conv = res <= cfg.convergence
         self.iteration_log.append(log)

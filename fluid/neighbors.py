@@ -277,8 +277,8 @@ def build(x, h, kernel_kind, alpha_value, out=None, skin=0.0, ids=None):
             # towards each other, could otherwise fall inside 2h by a rounding error
             out["reuses"] = out.get("reuses", 0) + 1
             return _filter(x, h, kernel_kind, alpha_value, out, n)
-        out["ccount"] = _search_slab(x, h + 0.5 * skin, kernel_kind, out, n)
         out.pop("x_filt", None)                   # new candidates: filter them all
+        out["ccount"] = _search_slab(x, h + 0.5 * skin, kernel_kind, out, n)
         out["x_ref"], out["ids_ref"] = x.copy(), np.array(ids, copy=True)
         out["skin"], out["h"] = skin, h
         return _filter(x, h, kernel_kind, alpha_value, out, n)
@@ -357,7 +357,8 @@ def _filter(x, h, kernel_kind, alpha_value, out, n):
     result is the same as a full filter's."""
     ccount = out["ccount"]
     last = out.get("x_filt")
-    if last is not None and last.shape == x.shape and out.get("filt_h") == h:
+    if (last is not None and last.shape == x.shape
+            and out.get("filt_key") == (h, kernel_kind, alpha_value)):
         mark = out["mark"]
         moved = _moved(x, last, mark)
         start = out["start_filt"]
@@ -378,7 +379,8 @@ def _filter(x, h, kernel_kind, alpha_value, out, n):
     npair = int(start[-1])
     nbr, W, F = _csr_arrays(out, npair)
     _filter_pack(x, h, alpha_value, kernel_kind, out["slab"], ccount, start, nbr, W, F)
-    out["x_filt"], out["start_filt"], out["filt_h"] = x.copy(), start, h
+    out["x_filt"], out["start_filt"] = x.copy(), start
+    out["filt_key"] = (h, kernel_kind, alpha_value)
     out["mark"], out["dirty"] = np.empty(n, np.int8), np.empty(n, np.int64)
     return start, nbr[:npair], W[:npair], F[:npair]
 

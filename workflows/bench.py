@@ -181,7 +181,8 @@ def coupled_bench(out: Path, sabo_steps: int, gate_steps: int, rounds: int = 2):
 
     The machine's speed drifts by up to 1.5x within minutes, so the sabo schemes run in
     ``rounds`` rounds, every other one in reverse order (none, one-way, explicit, implicit,
-    then implicit, ..., none): a drift linear in time adds the same to every scheme's mean.
+    then implicit, ..., none): with an even count, a drift linear in time adds the same to
+    every scheme's mean.
     ``ms_per_step`` is that mean, ``ms_per_step_runs`` each round's figure."""
     sabo = ("none", "one-way", "explicit", "implicit")
     order = []
@@ -194,18 +195,24 @@ def coupled_bench(out: Path, sabo_steps: int, gate_steps: int, rounds: int = 2):
         cmd = [sys.executable, "-m", f"workflows.{scene}", "--coupling", c, "--max-steps", str(steps),
                "--output-dir", str(d), "--set", "output.progress=false", "--set", "output.png=false",
                "--set", "output.snapshot_dt=0", "--set", "output.snapshots=false"]
+        (d / "summary.json").unlink(missing_ok=True)     # a failed round must not read the last
         r = subprocess.run(cmd, capture_output=True, text=True)
         try:
             s = json.loads((d / "summary.json").read_text())
         except (OSError, ValueError):
             print(f"  {scene} {c}: no summary (rc {r.returncode}) {r.stderr[-500:]}", file=sys.stderr)
             continue
+        ms = s.get("ms_per_step")
+        if not ms:                                      # no step timed (it failed at once)
+            print(f"  {scene} {c}: no timed step ({s['status']}: {s.get('error')})", file=sys.stderr)
+            continue
         row = by.setdefault((scene, c), dict(
             scene=scene, coupling=c, steps=s["steps"], t_end=s["t_end"], particles=s["particles"],
             runs=[], iterations_mean=s.get("coupling_iterations_mean"), status=s["status"],
             error=s.get("error")))
         row["runs"].append(s["ms_per_step"])
-        print(f"  {scene} {c}: {s['ms_per_step']:.1f} ms/step over {s['steps']} steps "
+        row["status"], row["error"] = s["status"], s.get("error")     # the last round's
+        print(f"  {scene} {c}: {ms:.1f} ms/step over {s['steps']} steps "
               f"(t = {s['t_end']:.3f} s), {s.get('coupling_iterations_mean')} iterations, "
               f"{s['status']}", flush=True)
     rows = list(by.values())
