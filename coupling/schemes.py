@@ -275,8 +275,6 @@ class Scheme:
             "remaps": self.remaps,
             "dt_min": self.dt_min, "dt_last": self.dt, "dt_changes": self.dt_changes,
         }
-        if getattr(self.cfg, "acceleration", None) == "iqn-ils" and hasattr(self, "iqn_fallbacks"):
-            d["iqn_fallbacks"] = self.iqn_fallbacks
         if self.uses_solid:
             e = self.reports[-1].solid_energy if self.reports else self.solid_energy0
             de = e - self.solid_energy0
@@ -386,8 +384,8 @@ class SerialImplicit(Scheme):
       wall velocity follows from u alone) the window starts from the extrapolated guess as the
       other accelerations do. A residual above the one before, from the window's third on (a
       quasi-Newton step raised it: a start from rest, secants from a flow that has changed),
-      hands the rest of the window to Aitken from omega0 (``iqn_fallbacks`` in the summary); the secant pairs of
-      those iterations are kept.
+      hands the rest of the window to Aitken from omega0 (``iqn_fallbacks`` in the summary);
+      the secant pairs of those iterations are kept.
       Measured: on a smooth (linear) added-mass problem 2.0 iterations per window against
       Aitken's 4.0 (tests/test_coupling_schemes.py). On the SPH elastic gate (dt 2e-4, 0.4 s),
       with 4 windows reused: 2.52 sub-iterations a window against Aitken's 3.42 (first guess
@@ -410,6 +408,12 @@ class SerialImplicit(Scheme):
         self._du_prev, self._dt_prev = None, None     # the one before (second order)
         self._omega_last = None                       # the last window's final Aitken omega
         self.iqn_fallbacks = 0                        # IQN-ILS windows finished by Aitken
+
+    def summary(self):
+        d = super().summary()
+        if self.cfg.acceleration == "iqn-ils":
+            d["iqn_fallbacks"] = self.iqn_fallbacks
+        return d
 
     def _iqn_update(self, r, u, V_new, W_new):
         """x_{k+1} = H(x_k) + W alpha, alpha = argmin |V alpha + r| (None: no pairs yet)."""
@@ -505,11 +509,10 @@ class SerialImplicit(Scheme):
                     # from omega_0, for the rest of the window (the second may be above the
                     # first: measured on the gate, falling back there too took 3.99
                     # sub-iterations a window against 2.45)
-                    iqn_on, r_old = False, None
+                    iqn_on = False             # (r_old is None: Aitken starts at omega_0)
                     self.iqn_fallbacks += 1
             if cfg.acceleration == "iqn-ils" and iqn_on:
                 x_new = self._iqn_update(r, u, V_new, W_new)
-                r_old = r
                 omega = math.nan
                 if x_new is None:
                     omega = cfg.initial_relaxation

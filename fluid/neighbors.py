@@ -196,22 +196,26 @@ def _max_move2(x, x_ref):
     return m.max() if n else 0.0
 
 
+@njit(inline="always")
+def _count_row(i, x, h, slab, ccount):
+    """How many of row i's candidates (``slab[i, :ccount[i]]``) lie within 2h."""
+    dim = x.shape[1]
+    r2max = 4.0 * h * h
+    xi0 = x[i, 0]
+    xi1 = x[i, 1] if dim > 1 else 0.0
+    xi2 = x[i, 2] if dim > 2 else 0.0
+    m = 0
+    for k in range(ccount[i]):
+        if _r2(xi0, xi1, xi2, x, slab[i, k], dim) < r2max:
+            m += 1
+    return m
+
+
 @pjit
 def _filter_count(x, h, slab, ccount, count):
     """The candidates of each row (``slab[i, :ccount[i]]``) within 2h: their number."""
-    n, dim = x.shape
-    r2max = 4.0 * h * h
-    for i in prange(n):
-        xi0 = x[i, 0]
-        xi1 = x[i, 1] if dim > 1 else 0.0
-        xi2 = x[i, 2] if dim > 2 else 0.0
-        m = 0
-        for k in range(ccount[i]):
-            j = slab[i, k]
-            r2 = _r2(xi0, xi1, xi2, x, j, dim)
-            if r2 < r2max:
-                m += 1
-        count[i] = m
+    for i in prange(x.shape[0]):
+        count[i] = _count_row(i, x, h, slab, ccount)
 
 
 @njit(inline="always")
@@ -277,13 +281,13 @@ def build(x, h, kernel_kind, alpha_value, out=None, skin=0.0, ids=None):
             # towards each other, could otherwise fall inside 2h by a rounding error
             out["reuses"] = out.get("reuses", 0) + 1
             return _filter(x, h, kernel_kind, alpha_value, out, n)
-        out.pop("x_filt", None)                   # new candidates: filter them all
+        out["filt_key"] = None                    # new candidates: filter them all
         out["ccount"] = _search_slab(x, h + 0.5 * skin, kernel_kind, out, n)
         out["x_ref"], out["ids_ref"] = x.copy(), np.array(ids, copy=True)
         out["skin"], out["h"] = skin, h
         return _filter(x, h, kernel_kind, alpha_value, out, n)
     out.pop("x_ref", None)
-    out.pop("x_filt", None)
+    out["filt_key"] = None
     count = _search_slab(x, h, kernel_kind, out, n)
     start = np.zeros(n + 1, np.int64)
     np.cumsum(count, out=start[1:])
@@ -314,8 +318,7 @@ def _refilter(x, h, a, kind, slab, ccount, start, nbr, W, F, mark, dirty):
     particles and of their candidates (candidacy is symmetric), filtered again in place.
     Returns False, with nothing written, when one of them gains or loses a pair (the CSR
     layout changes: filter them all)."""
-    n, dim = x.shape
-    r2max = 4.0 * h * h
+    n = x.shape[0]
     nd = 0
     for i in range(n):
         if mark[i] == 1:
@@ -330,14 +333,7 @@ def _refilter(x, h, a, kind, slab, ccount, start, nbr, W, F, mark, dirty):
                     nd += 1
     for q in range(nd):
         i = dirty[q]
-        xi0 = x[i, 0]
-        xi1 = x[i, 1] if dim > 1 else 0.0
-        xi2 = x[i, 2] if dim > 2 else 0.0
-        m = 0
-        for k in range(ccount[i]):
-            if _r2(xi0, xi1, xi2, x, slab[i, k], dim) < r2max:
-                m += 1
-        if m != start[i + 1] - start[i]:
+        if _count_row(i, x, h, slab, ccount) != start[i + 1] - start[i]:
             return False
     for q in range(nd):
         _pack_row(dirty[q], x, h, a, kind, slab, ccount, start, nbr, W, F)
@@ -379,9 +375,13 @@ def _filter(x, h, kernel_kind, alpha_value, out, n):
     npair = int(start[-1])
     nbr, W, F = _csr_arrays(out, npair)
     _filter_pack(x, h, alpha_value, kernel_kind, out["slab"], ccount, start, nbr, W, F)
-    out["x_filt"], out["start_filt"] = x.copy(), start
+    if last is not None and last.shape == x.shape:      # the buffers kept while n holds
+        last[:] = x
+    else:
+        out["x_filt"] = x.copy()
+        out["mark"], out["dirty"] = np.empty(n, np.int8), np.empty(n, np.int64)
+    out["start_filt"] = start
     out["filt_key"] = (h, kernel_kind, alpha_value)
-    out["mark"], out["dirty"] = np.empty(n, np.int8), np.empty(n, np.int64)
     return start, nbr[:npair], W[:npair], F[:npair]
 
 

@@ -309,6 +309,15 @@ def coarse_solve(C, bw, w):
 CHUNKS = 8
 
 
+@njit(inline="always")
+def _psum(part, m, j):
+    """sum_{c < m} part[c, j], in c order (the fixed order of the partial sums)."""
+    s = 0.0
+    for c in range(m):
+        s += part[c, j]
+    return s
+
+
 @pjit
 def dpcg(indptr, indices, data, b, x, rtol, atol, max_it, agg, k, C, AZptr, AZidx, AZval, bw,
          bstart, cstart, Lptr, Lidx, Lval, Ldiag, work, wc, part, cpart, stale=False):
@@ -350,11 +359,8 @@ def dpcg(indptr, indices, data, b, x, rtol, atol, max_it, agg, k, C, AZptr, AZid
                 sr += ri * ri
             part[c, 0] = sb
             part[c, 1] = sr
-        bb = 0.0
-        rr = 0.0
-        for c in range(nc):
-            bb += part[c, 0]
-            rr += part[c, 1]
+        bb = _psum(part, nc, 0)
+        rr = _psum(part, nc, 1)
         if ps == 0 and k:
             # x += Z E^-1 Z^T r, r -= (A Z) E^-1 Z^T r: Z^T r = 0, the start A-DEF2 needs
             # (stale: the second pass forms r = b - A x afresh instead)
@@ -372,9 +378,7 @@ def dpcg(indptr, indices, data, b, x, rtol, atol, max_it, agg, k, C, AZptr, AZid
                     r[i] = s
                     sr += s * s
                 part[c, 1] = sr
-            rr = 0.0
-            for c in range(nc):
-                rr += part[c, 1]
+            rr = _psum(part, nc, 1)
     tol = max(rtol * np.sqrt(bb), atol)
     rn = np.sqrt(rr)
     if rn <= tol:
@@ -398,9 +402,7 @@ def dpcg(indptr, indices, data, b, x, rtol, atol, max_it, agg, k, C, AZptr, AZid
                     for t in range(AZptr[i], AZptr[i + 1]):
                         cpart[0, blk, AZidx[t]] += AZval[t] * zi
                     cpart[1, blk, agg[i]] += r[i]
-        rz = 0.0
-        for blk in range(nb):
-            rz += part[blk, 0]
+        rz = _psum(part, nb, 0)
         if k:
             # wc = E^-1 ((A Z)^T z - Z^T r): y = z - Z wc = P^T z + Q r. Z^T r = 0 in exact
             # arithmetic with E and A Z from this A; the Q r term keeps the coarse part of the
@@ -431,10 +433,7 @@ def dpcg(indptr, indices, data, b, x, rtol, atol, max_it, agg, k, C, AZptr, AZid
                 q[i] = s
                 sq += p[i] * s
             part[c, 1] = sq
-        pq = 0.0
-        for c in range(nc):
-            pq += part[c, 1]
-        alpha = rz / pq
+        alpha = rz / _psum(part, nc, 1)
         for c in prange(nc):                # (4) x += alpha p, r -= alpha q
             sr = 0.0
             for i in range(cstart[c], cstart[c + 1]):
@@ -443,10 +442,7 @@ def dpcg(indptr, indices, data, b, x, rtol, atol, max_it, agg, k, C, AZptr, AZid
                 r[i] = ri
                 sr += ri * ri
             part[c, 2] = sr
-        rr = 0.0
-        for c in range(nc):
-            rr += part[c, 2]
-        rn = np.sqrt(rr)
+        rn = np.sqrt(_psum(part, nc, 2))
         if rn <= tol:
             return it, rn
         if not rn < np.inf:                 # NaN or inf: stop at once (PETSc: DIVERGED_NANORINF)

@@ -189,6 +189,13 @@ def wall_function(x, v, kind, start, nbr, W, F, V, nu, nu_t, eta2, dx, dt, vstar
         tau[i] = 0.0
         if kind[i] != 0:
             continue
+        near = False                    # most fluid particles have no wall neighbour: skip
+        for k in range(start[i], start[i + 1]):     # them before allocating
+            if kind[nbr[k]] != 0:
+                near = True
+                break
+        if not near:
+            continue
         nrm = np.zeros(dim)
         lam = np.zeros(dim)
         wmax = 0.0

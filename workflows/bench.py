@@ -187,10 +187,10 @@ def coupled_bench(out: Path, sabo_steps: int, gate_steps: int, rounds: int = 2):
     sabo = ("none", "one-way", "explicit", "implicit")
     order = []
     for k in range(max(1, rounds)):
-        order += [("sabo_dam", c, sabo_steps, k) for c in (sabo if k % 2 == 0 else sabo[::-1])]
-    order.append(("elastic_gate", "implicit", gate_steps, 0))
+        order += [("sabo_dam", c, sabo_steps) for c in (sabo if k % 2 == 0 else sabo[::-1])]
+    order.append(("elastic_gate", "implicit", gate_steps))
     by = {}
-    for scene, c, steps, k in order:
+    for scene, c, steps in order:
         d = out / f"{scene}_{c}"
         cmd = [sys.executable, "-m", f"workflows.{scene}", "--coupling", c, "--max-steps", str(steps),
                "--output-dir", str(d), "--set", "output.progress=false", "--set", "output.png=false",
@@ -208,17 +208,15 @@ def coupled_bench(out: Path, sabo_steps: int, gate_steps: int, rounds: int = 2):
             continue
         row = by.setdefault((scene, c), dict(
             scene=scene, coupling=c, steps=s["steps"], t_end=s["t_end"], particles=s["particles"],
-            runs=[], iterations_mean=s.get("coupling_iterations_mean"), status=s["status"],
-            error=s.get("error")))
-        row["runs"].append(s["ms_per_step"])
+            runs=[], iterations_mean=s.get("coupling_iterations_mean")))
+        row["runs"].append(ms)
         row["status"], row["error"] = s["status"], s.get("error")     # the last round's
         print(f"  {scene} {c}: {ms:.1f} ms/step over {s['steps']} steps "
               f"(t = {s['t_end']:.3f} s), {s.get('coupling_iterations_mean')} iterations, "
               f"{s['status']}", flush=True)
     rows = list(by.values())
     for r in rows:
-        ok = [v for v in r["runs"] if v]
-        r["ms_per_step"] = float(np.mean(ok)) if ok else None
+        r["ms_per_step"] = float(np.mean(r["runs"]))
         r["ms_per_step_runs"] = " ".join(f"{v:.4g}" for v in r["runs"])
     base = {r["scene"]: r["ms_per_step"] for r in rows if r["coupling"] == "none"}
     expl = {r["scene"]: r["ms_per_step"] for r in rows if r["coupling"] == "explicit"}
