@@ -174,6 +174,10 @@ def speed_accuracy(out: Path):
     return rows
 
 
+#: the fluid solver's phases in a summary's ``phases_ms_per_step`` (fluid.solver.PHASES)
+FLUID_PHASES = ("neighbours", "predictor", "ppe_assembly", "ppe_solve", "corrector")
+
+
 def coupled_bench(out: Path, sabo_steps: int, gate_steps: int, rounds: int = 2):
     """Wall time per step of the sabo scene (1 cm, ~7,865 particles) from t = 0 through the
     impact, fluid-only against one-way, explicit and implicit two-way, and of the elastic gate
@@ -208,8 +212,12 @@ def coupled_bench(out: Path, sabo_steps: int, gate_steps: int, rounds: int = 2):
             continue
         row = by.setdefault((scene, c), dict(
             scene=scene, coupling=c, steps=s["steps"], t_end=s["t_end"], particles=s["particles"],
-            runs=[], iterations_mean=s.get("coupling_iterations_mean")))
+            runs=[], own=[], iterations_mean=s.get("coupling_iterations_mean")))
         row["runs"].append(ms)
+        ph = s.get("phases_ms_per_step") or {}
+        fl = sum(ph.get(k, 0.0) for k in FLUID_PHASES)
+        if fl > 0:
+            row["own"].append(ms / fl)
         row["status"], row["error"] = s["status"], s.get("error")     # the last round's
         print(f"  {scene} {c}: {ms:.1f} ms/step over {s['steps']} steps "
               f"(t = {s['t_end']:.3f} s), {s.get('coupling_iterations_mean')} iterations, "
@@ -218,6 +226,9 @@ def coupled_bench(out: Path, sabo_steps: int, gate_steps: int, rounds: int = 2):
     for r in rows:
         r["ms_per_step"] = float(np.mean(r["runs"]))
         r["ms_per_step_runs"] = " ".join(f"{v:.4g}" for v in r["runs"])
+        # the run's time per step over its own fluid phases: what the coupling adds to the
+        # fluid it drives, measured within one run, so free of the drift between runs
+        r["vs_own_fluid"] = float(np.mean(r["own"])) if r["own"] else None
     base = {r["scene"]: r["ms_per_step"] for r in rows if r["coupling"] == "none"}
     expl = {r["scene"]: r["ms_per_step"] for r in rows if r["coupling"] == "explicit"}
     for r in rows:
@@ -227,13 +238,16 @@ def coupled_bench(out: Path, sabo_steps: int, gate_steps: int, rounds: int = 2):
         r["vs_explicit"] = r["ms_per_step"] / e if e and r["ms_per_step"] else None
         if len(r["runs"]) > 1 or r["vs_fluid_only"] is not None:
             ratio = f", {r['vs_fluid_only']:.2f}x fluid-only" if r["vs_fluid_only"] else ""
+            if r["vs_own_fluid"]:
+                ratio += f", {r['vs_own_fluid']:.2f}x its own fluid phases"
             print(f"  {r['scene']} {r['coupling']}: mean {r['ms_per_step']:.1f} ms/step "
                   f"({r['ms_per_step_runs']}){ratio}", flush=True)
     keys = ["scene", "coupling", "steps", "t_end", "particles", "ms_per_step", "vs_fluid_only",
-            "vs_explicit", "iterations_mean", "status", "error", "ms_per_step_runs"]
+            "vs_explicit", "iterations_mean", "status", "error", "ms_per_step_runs", "vs_own_fluid"]
     with open(out / "coupled_bench.csv", "w") as f:
         f.write("# coupled runs from t = 0: wall ms per fluid step (JIT warm-up excluded; the mean of "
-                "the rounds, run in alternating order), ratios to fluid-only and to explicit two-way\n")
+                "the rounds, run in alternating order), ratios to fluid-only and to explicit two-way; "
+                "vs_own_fluid: a run's ms per step over its own fluid phases (drift-free)\n")
         f.write(",".join(keys) + "\n")
         for r in rows:
             f.write(",".join("" if r[k] is None else (f"{r[k]:.4g}" if isinstance(r[k], float) else
