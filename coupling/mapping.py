@@ -232,6 +232,12 @@ class NearestSurfaceMap:
             K = min(k, 4 * K)
         self.facet, self.local, self.projected, self.distance = facet, local, proj, dist
         self.offsets = self.points - proj       # foot -> point, carried rigidly by rotation()
+        # each point's facet nodes and (P2 segments) the shape functions' derivatives at its
+        # foot, for _tangent, which the wall's motion evaluates every sub-iteration
+        self._foot_nodes = self.facets[facet]
+        if self.kind == "seg3":
+            x = local[:, 0]
+            self._dN = np.stack([4.0 * x - 3.0, 4.0 * x - 1.0, 4.0 - 8.0 * x], axis=1)
         self._t_ref = self._tangent(self.nodes) if self.dim == 2 else None
         self.outside = ~inside
         N = shape_functions(self.kind, local)
@@ -275,12 +281,10 @@ class NearestSurfaceMap:
     def _tangent(self, values) -> np.ndarray:
         """d/dxi of the nodal field ``values`` at each point's foot (n, 2): linear in values;
         of the nodes, the surface's tangent."""
-        X = np.asarray(values, dtype=np.float64)[self.facets[self.facet]]   # (n, npf, 2)
+        X = np.asarray(values, dtype=np.float64)[self._foot_nodes]   # (n, npf, 2)
         if self.kind == "seg2":
             return X[:, 1] - X[:, 0]
-        x = self.local[:, 0]
-        dN = np.stack([4.0 * x - 3.0, 4.0 * x - 1.0, 4.0 - 8.0 * x], axis=1)
-        return np.einsum("ij,ijk->ik", dN, X)
+        return np.einsum("ij,ijk->ik", self._dN, X)
 
     def rotation(self, u) -> np.ndarray:
         """The rotation angle (n,) of the surface at each point's foot when the nodes move by

@@ -428,7 +428,7 @@ class SerialImplicit(Scheme):
         V = np.stack([c.ravel() for c in Vc[:cap]], axis=1)
         W = np.stack([c.ravel() for c in Wc[:cap]], axis=1)
         # QR with the columns that add little dropped (near-dependent secants)
-        Q, R = np.linalg.qr(V)
+        R = np.linalg.qr(V, mode="r")
         d = np.abs(np.diag(R))
         keep = d > self.iqn_filter * (d.max() if d.size else 1.0)
         if not keep.any():
