@@ -20,10 +20,3 @@ def test_scaling_writes_exponent_and_memory(tmp_path):
         "particles,ms_per_step,peak_rss_mb,ppe_iterations_mean"
     assert (tmp_path / "fluid_scaling.png").is_file()
 
-
-def test_coupled_bench_sums_the_fluid_solver_phases():
-    """``vs_own_fluid`` divides a coupled run's time by its fluid phases: the bench's list of
-    them is the solver's."""
-    from fluid.solver import PHASES
-    from workflows.bench import FLUID_PHASES
-    assert tuple(FLUID_PHASES) == tuple(PHASES)

@@ -174,10 +174,6 @@ def speed_accuracy(out: Path):
     return rows
 
 
-#: the fluid solver's phases in a summary's ``phases_ms_per_step`` (fluid.solver.PHASES)
-FLUID_PHASES = ("neighbours", "predictor", "ppe_assembly", "ppe_solve", "corrector")
-
-
 def coupled_bench(out: Path, sabo_steps: int, gate_steps: int, rounds: int = 2):
     """Wall time per step of the sabo scene (1 cm, ~7,865 particles) from t = 0 through the
     impact, fluid-only against one-way, explicit and implicit two-way, and of the elastic gate
@@ -188,6 +184,7 @@ def coupled_bench(out: Path, sabo_steps: int, gate_steps: int, rounds: int = 2):
     then implicit, ..., none): with an even count, a drift linear in time adds the same to
     every scheme's mean.
     ``ms_per_step`` is that mean, ``ms_per_step_runs`` each round's figure."""
+    from fluid.solver import PHASES     # the fluid's phases in a summary's phases_ms_per_step
     sabo = ("none", "one-way", "explicit", "implicit")
     order = []
     for k in range(max(1, rounds)):
@@ -215,7 +212,7 @@ def coupled_bench(out: Path, sabo_steps: int, gate_steps: int, rounds: int = 2):
             runs=[], own=[], iterations_mean=s.get("coupling_iterations_mean")))
         row["runs"].append(ms)
         ph = s.get("phases_ms_per_step") or {}
-        fl = sum(ph.get(k, 0.0) for k in FLUID_PHASES)
+        fl = sum(ph.get(k, 0.0) for k in PHASES)
         if fl > 0:
             row["own"].append(ms / fl)
         row["status"], row["error"] = s["status"], s.get("error")     # the last round's
