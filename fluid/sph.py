@@ -189,15 +189,9 @@ def wall_function(x, v, kind, start, nbr, W, F, V, nu, nu_t, eta2, dx, dt, vstar
         tau[i] = 0.0
         if kind[i] != 0:
             continue
-        near = False                    # most fluid particles have no wall neighbour: skip
-        for k in range(start[i], start[i + 1]):     # them before allocating
-            if kind[nbr[k]] != 0:
-                near = True
-                break
-        if not near:
-            continue
-        nrm = np.zeros(dim)
-        lam = np.zeros(dim)
+        # vectors of dim <= 3 held in scalars: no allocation per particle in the step loop
+        n0 = n1 = n2 = 0.0              # sum_w x_iw W_iw, the wall normal once normalised
+        l0 = l1 = l2 = 0.0              # the predictor's wall-pair viscous sum
         wmax = 0.0
         jn = -1
         nti = nu_t[i]
@@ -205,47 +199,57 @@ def wall_function(x, v, kind, start, nbr, W, F, V, nu, nu_t, eta2, dx, dt, vstar
             j = nbr[k]
             if kind[j] == 0:
                 continue
-            r2 = 0.0
-            for d in range(dim):
-                r2 += (x[i, d] - x[j, d]) ** 2
+            d0 = x[i, 0] - x[j, 0]
+            d1 = x[i, 1] - x[j, 1] if dim > 1 else 0.0
+            d2 = x[i, 2] - x[j, 2] if dim > 2 else 0.0
+            r2 = d0 ** 2 + d1 ** 2 + d2 ** 2
             visc = V * (2.0 * nu + 2.0 * nti) * F[k] * r2 / (r2 + eta2)
-            for d in range(dim):
-                nrm[d] += (x[i, d] - x[j, d]) * W[k]
-                lam[d] += visc * (v[i, d] - v[j, d])
+            n0 += d0 * W[k]
+            l0 += visc * (v[i, 0] - v[j, 0])
+            if dim > 1:
+                n1 += d1 * W[k]
+                l1 += visc * (v[i, 1] - v[j, 1])
+            if dim > 2:
+                n2 += d2 * W[k]
+                l2 += visc * (v[i, 2] - v[j, 2])
             if W[k] > wmax:
                 wmax = W[k]
                 jn = j
-        if jn < 0:
+        if jn < 0:                      # no wall neighbour (most fluid particles)
             continue
-        nn = 0.0
-        for d in range(dim):
-            nn += nrm[d] * nrm[d]
+        nn = n0 * n0 + n1 * n1 + n2 * n2
         if nn <= 0.0:
             continue
         nn = math.sqrt(nn)
-        dist = 0.0
-        un = 0.0
-        for d in range(dim):
-            nrm[d] /= nn
-            dist += (x[i, d] - x[jn, d]) * nrm[d]
-            un += (v[i, d] - v[jn, d]) * nrm[d]
+        n0 /= nn
+        n1 /= nn
+        n2 /= nn
+        e0 = x[i, 0] - x[jn, 0]
+        e1 = x[i, 1] - x[jn, 1] if dim > 1 else 0.0
+        e2 = x[i, 2] - x[jn, 2] if dim > 2 else 0.0
+        w0 = v[i, 0] - v[jn, 0]
+        w1 = v[i, 1] - v[jn, 1] if dim > 1 else 0.0
+        w2 = v[i, 2] - v[jn, 2] if dim > 2 else 0.0
+        dist = e0 * n0 + e1 * n1 + e2 * n2
+        un = w0 * n0 + w1 * n1 + w2 * n2
         y = dist - 0.5 * dx
         if not (0.0 < y < dx):
             continue
-        ut = np.empty(dim)
-        U = 0.0
-        for d in range(dim):
-            ut[d] = v[i, d] - v[jn, d] - un * nrm[d]
-            U += ut[d] * ut[d]
-        U = math.sqrt(U)
+        t0 = w0 - un * n0
+        t1 = w1 - un * n1
+        t2 = w2 - un * n2
+        U = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
         if U <= 0.0:
             continue
         u_tau = log_law_utau(U, y, nu)
-        t2 = u_tau * u_tau
-        dv = min(dt * t2 / dx, U)
-        for d in range(dim):
-            vstar[i, d] -= dt * lam[d] + dv * ut[d] / U
-        tau[i] = t2
+        ut2 = u_tau * u_tau
+        dv = min(dt * ut2 / dx, U)
+        vstar[i, 0] -= dt * l0 + dv * t0 / U
+        if dim > 1:
+            vstar[i, 1] -= dt * l1 + dv * t1 / U
+        if dim > 2:
+            vstar[i, 2] -= dt * l2 + dv * t2 / U
+        tau[i] = ut2
 
 
 @pjit

@@ -19,4 +19,3 @@ def test_scaling_writes_exponent_and_memory(tmp_path):
     assert (tmp_path / "fluid_scaling.csv").read_text().splitlines()[1] == \
         "particles,ms_per_step,peak_rss_mb,ppe_iterations_mean"
     assert (tmp_path / "fluid_scaling.png").is_file()
-
