@@ -24,13 +24,13 @@ CLI_SCHEMES = {"none": "none", "one-way": "one-way", "explicit": "serial-explici
 @dataclass(frozen=True)
 class CouplingConfig:
     scheme: Literal["none", "one-way", "serial-explicit", "serial-implicit"] = "serial-implicit"
-    acceleration: Literal["none", "aitken", "constant", "iqn-ils"] = "aitken"
+    acceleration: Literal["none", "aitken", "constant", "iqn-ils", "iqn-imvj"] = "aitken"
     initial_relaxation: float = 0.5       # omega_0 (Aitken's first omega; the constant omega)
     aitken_carry: bool = True             # Aitken: a window starts from the last window's final omega
     max_iterations: int = 20              # sub-iterations per window (serial-implicit)
     convergence: float = 1e-3             # relative L2 of the last correction (see convergence_measure)
     convergence_measure: Literal["increment", "value"] = "increment"   # relative to |u - u_n| or |u|
-    time_windows_reused: int = 8          # IQN-ILS: windows whose secant pairs are reused
+    time_windows_reused: int = 8          # IQN-ILS (and IQN-IMVJ's fallback): windows whose secant pairs are reused
     extrapolation_order: int = 2          # serial-implicit first guess: 0 u_n, 1 linear, 2 quadratic in the last increments
     #                                       (iqn-ils with wall_velocity = "structure": u_n + dt v_n)
     on_no_convergence: Literal["stop", "continue"] = "stop"

@@ -1,4 +1,5 @@
-"""Coupling schemes: fluid-only, one-way, serial-explicit and serial-implicit (Aitken).
+"""Coupling schemes: fluid-only, one-way, serial-explicit and serial-implicit (Aitken, IQN-ILS,
+IQN-IMVJ).
 
 One call of :meth:`Scheme.advance` is one coupling window of ``window`` fluid steps (the
 structure sub-cycled ``subcycle`` times). Per window, as in preCICE::
@@ -392,31 +393,97 @@ class SerialImplicit(Scheme):
       u_n + dt v_n, 8 windows reused and no fallback, as before: the fluid diverged at
       t = 9 ms); on the sabo scene through the impact 2.84 against 4.26. Where Aitken needs
       ~2 (the gate at dt 1e-4) both take the same (2.18 against 2.23), and IQN-ILS leaves a
-      noisier force (its step-to-step change 3.7 against 2.4 N/m rms). The library default
-      stays ``aitken``; the gate and sabo scenes take ``iqn-ils``.
+      noisier force (its step-to-step change 3.7 against 2.4 N/m rms).
+    - ``iqn-imvj`` (preCICE's IQN-IMVJ, Lindner et al. 2015): the inverse Jacobian J of the
+      map r -> H is carried whole from window to window instead of as secant columns:
+      x <- H(x_k) - J_prev r_k + (W - J_prev V) alpha, alpha = argmin |V alpha + r_k| with this
+      window's pairs alone, and at the window's end J_prev <- J_prev + (W - J_prev V) V^+. A
+      window whose IMVJ step raises the residual (from its third on) or that does not converge
+      drops J (``imvj_restarts``) and goes on with IQN-ILS and its reused windows, which also
+      serves the windows until J is rebuilt; a second rise hands to Aitken as above. Measured on
+      the gate (0.4 s, dt 2e-4): 2.11 sub-iterations a window against IQN-ILS's 2.50, the same
+      peak, the force's step-to-step change 2.9 against 3.2 N/m rms. J updated by every window
+      (the start from rest included) diverged the gate at t = 7 ms; J dropped where a window
+      fell back, but Aitken after the drop, left 2 windows at the cap. J is a dense
+      (m dim)^2 matrix (the gate: 384^2), allowed up to ``IMVJ_MAX_DOFS`` interface unknowns.
+      On the sabo scene IMVJ helps through the impact (2.60 against 2.85 sub-iterations over
+      0.4 s) but not after it, in the splashing flow, where the Jacobian of windows long past
+      misleads (over 1 s 3.26 against 3.21; J dropped every 8 or 32 windows: 3.53, 3.28).
+    The library default stays ``aitken``; the gate takes ``iqn-imvj``, the sabo scene ``iqn-ils``.
     """
 
     name = "serial-implicit"
     two_way = True
     iqn_filter = 1e-3     # IQN-ILS: drop secants whose QR diagonal is below this fraction
+    IMVJ_MAX_DOFS = 6000  # IQN-IMVJ's dense Jacobian: 6000^2 doubles = 288 MB
 
     def __init__(self, *a, **kw):
         super().__init__(*a, **kw)
+        if self.cfg.acceleration == "iqn-imvj" and self.u.size > self.IMVJ_MAX_DOFS:
+            raise CouplingError(
+                f"coupling.acceleration = \"iqn-imvj\" keeps a dense {self.u.size} x {self.u.size} "
+                f"Jacobian of the interface ({self.u.shape[0]} nodes x {self.dim}), above its "
+                f"limit of {self.IMVJ_MAX_DOFS} unknowns: use \"iqn-ils\" for this mesh")
         self.iteration_log: list[list[float]] = []   # residuals per window
         self._iqn_history: list[tuple[list, list]] = []   # (V columns, W columns) per window
         self._du_last, self._dt_last = None, None     # the last window's increment (extrapolation)
         self._du_prev, self._dt_prev = None, None     # the one before (second order)
         self._omega_last = None                       # the last window's final Aitken omega
         self.iqn_fallbacks = 0                        # IQN-ILS windows finished by Aitken
+        self._imvj_J = None                           # IQN-IMVJ: the last window's inverse Jacobian
+        self.imvj_restarts = 0                        # IQN-IMVJ windows finished by IQN-ILS
 
     def summary(self):
         d = super().summary()
-        if self.cfg.acceleration == "iqn-ils":
+        if self.cfg.acceleration in ("iqn-ils", "iqn-imvj"):
             d["iqn_fallbacks"] = self.iqn_fallbacks
+        if self.cfg.acceleration == "iqn-imvj":
+            d["imvj_restarts"] = self.imvj_restarts
         return d
 
-    def _iqn_update(self, r, u, V_new, W_new):
+    def _imvj_update(self, r, u, V_new, W_new):
+        """IQN-IMVJ: x_{k+1} = H(x_k) - J r, J = J_prev + (W - J_prev V)(V^T V)^-1 V^T."""
+        rf = r.ravel()
+        Jp = self._imvj_J
+        x = u.ravel().copy()
+        if Jp is not None:
+            x -= Jp @ rf
+        if V_new:
+            V = np.stack([c.ravel() for c in reversed(V_new)], axis=1)   # newest first, as
+            W = np.stack([c.ravel() for c in reversed(W_new)], axis=1)   # IQN-ILS filters
+            if Jp is not None:
+                W = W - Jp @ V
+            R = np.linalg.qr(V, mode="r")
+            d = np.abs(np.diag(R))
+            keep = d > self.iqn_filter * (d.max() if d.size else 1.0)
+            if keep.any():
+                alpha = np.linalg.lstsq(V[:, keep], -rf, rcond=None)[0]
+                x += W[:, keep] @ alpha
+        elif Jp is None:
+            return None
+        return x.reshape(u.shape)
+
+    def _imvj_close(self, V_new, W_new):
+        """At a window's end: J_prev <- J_prev + (W - J_prev V) pinv(V)."""
+        if not V_new:
+            return
+        V = np.stack([c.ravel() for c in reversed(V_new)], axis=1)
+        W = np.stack([c.ravel() for c in reversed(W_new)], axis=1)
+        Jp = self._imvj_J
+        if Jp is None:
+            Jp = np.zeros((V.shape[0], V.shape[0]))
+        R = np.linalg.qr(V, mode="r")
+        d = np.abs(np.diag(R))
+        keep = d > self.iqn_filter * (d.max() if d.size else 1.0)
+        if not keep.any():
+            return
+        V, W = V[:, keep], W[:, keep]
+        self._imvj_J = Jp + (W - Jp @ V) @ np.linalg.pinv(V)
+
+    def _iqn_update(self, r, u, V_new, W_new, imvj=False):
         """x_{k+1} = H(x_k) + W alpha, alpha = argmin |V alpha + r| (None: no pairs yet)."""
+        if imvj and self._imvj_J is not None:   # (none yet, or dropped: IQN-ILS)
+            return self._imvj_update(r, u, V_new, W_new)
         Vc = list(reversed(V_new))
         Wc = list(reversed(W_new))
         for Vh, Wh in reversed(self._iqn_history):
@@ -444,7 +511,7 @@ class SerialImplicit(Scheme):
         u0, v0, F0_nodes = self.u, self.v, self.force_nodes
         up0, _, th0 = self._wall(u0)
         ug, vg = self.u.copy(), self.v.copy()    # guess: the last accepted values
-        if cfg.acceleration == "iqn-ils" and cfg.wall_velocity == "structure":
+        if cfg.acceleration in ("iqn-ils", "iqn-imvj") and cfg.wall_velocity == "structure":
             ug = ug + self.window_dt * vg        # ... moved on at their velocity (consistent
             #                                      with vg(ug) below: vg = v0 here)
         elif cfg.extrapolation_order >= 1 and self._du_last is not None:
@@ -461,9 +528,11 @@ class SerialImplicit(Scheme):
         r_old, omega = None, cfg.initial_relaxation
         s_old, u_old = None, None
         iqn_on = True
+        imvj_on = cfg.acceleration == "iqn-imvj"
         V_new, W_new = [], []
         if getattr(self, "_iqn_dt", self.window_dt) != self.window_dt:
             self._iqn_history.clear()     # the interface Jacobian depends on dt
+            self._imvj_J = None
         self._iqn_dt = self.window_dt
         res, log = math.inf, []
         for k in range(1, cfg.max_iterations + 1):
@@ -498,12 +567,18 @@ class SerialImplicit(Scheme):
             if k == cfg.max_iterations:
                 break
             # relax
-            if cfg.acceleration == "iqn-ils":
+            if cfg.acceleration in ("iqn-ils", "iqn-imvj"):
                 if u_old is not None:        # a secant pair of H, however x moved
                     V_new.append(r - s_old)
                     W_new.append(u - u_old)
                 s_old, u_old = r, u
-                if iqn_on and k > 2 and res > log[-2]:
+                if imvj_on and k > 2 and res > log[-2]:
+                    # IMVJ's step raised it: its Jacobian is dropped and IQN-ILS (this window's
+                    # and the reused windows' secants) goes on; a second rise hands to Aitken
+                    imvj_on = False
+                    self._imvj_J = None
+                    self.imvj_restarts += 1
+                elif iqn_on and k > 2 and res > log[-2]:
                     # the window's third or a later residual is above the one before (a
                     # quasi-Newton step raised it: a start from rest, a changed flow): Aitken,
                     # from omega_0, for the rest of the window (the second may be above the
@@ -511,8 +586,8 @@ class SerialImplicit(Scheme):
                     # sub-iterations a window against 2.45)
                     iqn_on = False             # (r_old is None: Aitken starts at omega_0)
                     self.iqn_fallbacks += 1
-            if cfg.acceleration == "iqn-ils" and iqn_on:
-                x_new = self._iqn_update(r, u, V_new, W_new)
+            if cfg.acceleration in ("iqn-ils", "iqn-imvj") and iqn_on:
+                x_new = self._iqn_update(r, u, V_new, W_new, imvj_on)
                 omega = math.nan
                 if x_new is None:
                     omega = cfg.initial_relaxation
@@ -539,14 +614,19 @@ class SerialImplicit(Scheme):
             # the velocity guess follows the relaxed displacement with Newmark's sensitivity
             # dv/du = 2/dt; the correction vanishes at convergence (vg -> the solid's v);
             # after an IQN-ILS fallback, IQN's rule, so that the kept secants stay of one map
-            if cfg.acceleration == "iqn-ils":
+            if cfg.acceleration in ("iqn-ils", "iqn-imvj"):
                 vg = (2.0 / self.window_dt) * (ug - u0) - v0
             else:
                 vg = v + (2.0 / self.window_dt) * (ug - u)
         # accept
         conv = res <= cfg.convergence
         self.iteration_log.append(log)
-        if cfg.acceleration == "iqn-ils" and cfg.time_windows_reused > 0:
+        if cfg.acceleration == "iqn-imvj":
+            if imvj_on and res <= cfg.convergence:
+                self._imvj_close(V_new, W_new)
+            else:
+                self._imvj_J = None
+        if cfg.acceleration in ("iqn-ils", "iqn-imvj") and cfg.time_windows_reused > 0:
             if V_new:
                 self._iqn_history.append((V_new, W_new))
             del self._iqn_history[:-cfg.time_windows_reused]

@@ -10,7 +10,8 @@ import pytest
 
 from coupling import (AnalyticFluid, CouplingConfig, CouplingError, CouplingWarning,
                       FluidParticipant, NearestSurfaceMap, PrescribedSolid, SolidParticipant,
-                      SpringSolid, check_interface, load_config, make_scheme, scheme_from_cli)
+                      SerialImplicit, SpringSolid, check_interface, load_config, make_scheme,
+                      scheme_from_cli)
 from workflows.config import ConfigError
 
 
@@ -50,7 +51,7 @@ def test_config_defaults_and_hyphenated_keys():
 
 @pytest.mark.parametrize("table,word", [
     ({"scheme": "parallel-implicit"}, "allowed values"),
-    ({"acceleration": "iqn-imvj"}, "acceleration"),
+    ({"acceleration": "iqn-mvj"}, "acceleration"),
     ({"max-iterations": 0}, "max_iterations"),
     ({"convergence": 2.0}, "convergence"),
     ({"initial_relaxation": 0.0}, "initial_relaxation"),
@@ -225,6 +226,38 @@ def test_added_mass_explicit_unstable_implicit_converges_aitken_faster():
         s.run(windows=100)
         assert s.summary()["iterations_mean"] <= most
         assert np.abs(s.u - runs["aitken"][2]).max() <= 1e-2 * runs["aitken"][1]
+
+
+def test_iqn_imvj_carries_the_jacobian_across_windows():
+    """IQN-IMVJ (the inverse Jacobian of the last window, updated by this window's secants) on
+    the added-mass case: the answer of IQN-ILS and Aitken, in no more sub-iterations than
+    IQN-ILS with its reused windows, and fewer than IQN-ILS without them (the secants of this
+    window alone: IMVJ's first window)."""
+    runs = {}
+    for acc, reused in (("aitken", 0), ("iqn-ils", 8), ("iqn-ils", 0), ("iqn-imvj", 0)):
+        fl, so = added_mass_case()
+        s = make_scheme(cfg(scheme="serial-implicit", acceleration=acc, convergence=1e-8,
+                            time_windows_reused=reused, **{"max-iterations": 100}), fl, so)
+        s.run(windows=100)
+        summ = s.summary()
+        assert summ["unconverged_windows"] == 0
+        runs[acc, reused] = (summ["iterations_mean"], s.u.copy(), summ)
+    ref = runs["aitken", 0][1]
+    for key in (("iqn-ils", 8), ("iqn-imvj", 0)):
+        np.testing.assert_allclose(runs[key][1], ref, rtol=0, atol=1e-6 * np.abs(ref).max())
+    print({k: v[0] for k, v in runs.items()})
+    assert runs["iqn-imvj", 0][0] <= runs["iqn-ils", 8][0]
+    assert runs["iqn-imvj", 0][0] < runs["iqn-ils", 0][0]
+    assert runs["iqn-imvj", 0][2]["imvj_restarts"] == 0
+    assert "iqn_fallbacks" in runs["iqn-imvj", 0][2]
+
+
+def test_iqn_imvj_refuses_an_interface_too_large_for_its_dense_jacobian(monkeypatch):
+    monkeypatch.setattr(SerialImplicit, "IMVJ_MAX_DOFS", 10)
+    fl, so = added_mass_case()                       # 6 nodes x 2 = 12 unknowns
+    with pytest.raises(CouplingError, match=r"iqn-imvj.*12 x 12.*6 nodes x 2.*use \"iqn-ils\""):
+        make_scheme(cfg(scheme="serial-implicit", acceleration="iqn-imvj"), fl, so)
+    make_scheme(cfg(scheme="serial-implicit", acceleration="iqn-ils"), *added_mass_case())
 
 
 def test_extrapolated_guess_and_carried_aitken_omega_save_iterations():

@@ -103,7 +103,7 @@ def test_iqn_ils_hands_a_window_to_aitken_when_its_step_raises_the_residual(tmp_
     hands the window to Aitken, and every window converges, to within the coupling tolerance
     of Aitken's free end."""
     tips = {}
-    for acc in ("iqn-ils", "aitken"):
+    for acc in ("iqn-ils", "iqn-imvj", "aitken"):
         out = tmp_path / acc
         assert elastic_gate.main(BASE + ["--max-steps", "15", "--output-dir", str(out),
                                          "--set", "output.png=false", "--set", "output.snapshot_dt=0",
@@ -112,5 +112,8 @@ def test_iqn_ils_hands_a_window_to_aitken_when_its_step_raises_the_residual(tmp_
         assert c["unconverged_windows"] == 0
         if acc == "iqn-ils":
             assert c["iqn_fallbacks"] >= 1
+        if acc == "iqn-imvj":   # its Jacobian dropped where its step raised the residual
+            assert c["imvj_restarts"] >= 1
         tips[acc] = np.loadtxt(out / "gate_tip.csv", delimiter=",", comments="#", skiprows=2)[-1, 1:]
-    assert np.abs(tips["iqn-ils"] - tips["aitken"]).max() <= 0.01 * np.abs(tips["aitken"]).max()
+    for acc in ("iqn-ils", "iqn-imvj"):
+        assert np.abs(tips[acc] - tips["aitken"]).max() <= 0.01 * np.abs(tips["aitken"]).max()
