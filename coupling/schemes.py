@@ -398,14 +398,16 @@ class SerialImplicit(Scheme):
       map r -> H is carried whole from window to window instead of as secant columns:
       x <- H(x_k) - J_prev r_k + (W - J_prev V) alpha, alpha = argmin |V alpha + r_k| with this
       window's pairs alone, and at the window's end J_prev <- J_prev + (W - J_prev V) V^+. A
-      window whose IMVJ step raises the residual (from its third on) or that does not converge
-      drops J (``imvj_restarts``) and goes on with IQN-ILS and its reused windows, which also
-      serves the windows until J is rebuilt; a second rise hands to Aitken as above. Measured on
+      window whose IMVJ step raises the residual (from its third on; counted in
+      ``imvj_restarts``) or that does not converge drops J and goes on with IQN-ILS and its
+      reused windows, which also serve the windows until J is rebuilt (J is updated only by
+      windows that converged without a drop); a second rise hands to Aitken as above. Measured on
       the gate (0.4 s, dt 2e-4): 2.11 sub-iterations a window against IQN-ILS's 2.50, the same
       peak, the force's step-to-step change 2.9 against 3.2 N/m rms. J updated by every window
       (the start from rest included) diverged the gate at t = 7 ms; J dropped where a window
       fell back, but Aitken after the drop, left 2 windows at the cap. J is a dense
-      (m dim)^2 matrix (the gate: 384^2), allowed up to ``IMVJ_MAX_DOFS`` interface unknowns.
+      (m dim)^2 matrix (the gate: 130^2, 65 interface nodes), allowed up to ``IMVJ_MAX_DOFS``
+      interface unknowns.
       On the sabo scene IMVJ helps through the impact (2.60 against 2.85 sub-iterations over
       0.4 s) but not after it, in the splashing flow, where the Jacobian of windows long past
       misleads (over 1 s 3.26 against 3.21; J dropped every 8 or 32 windows: 3.53, 3.28).
