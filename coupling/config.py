@@ -32,7 +32,7 @@ class CouplingConfig:
     convergence_measure: Literal["increment", "value"] = "increment"   # relative to |u - u_n| or |u|
     time_windows_reused: int = 8          # IQN-ILS (and IQN-IMVJ's fallback): windows whose secant pairs are reused
     extrapolation_order: int = 2          # serial-implicit first guess: 0 u_n, 1 linear, 2 quadratic in the last increments
-    #                                       (iqn-ils with wall_velocity = "structure": u_n + dt v_n)
+    #                                       (iqn-ils/iqn-imvj with wall_velocity = "structure": u_n + dt v_n)
     on_no_convergence: Literal["stop", "continue"] = "stop"
     window: int = 1                       # fluid steps per coupling window
     subcycle: int = 1                     # structure steps per window

@@ -401,7 +401,12 @@ class SerialImplicit(Scheme):
       window whose IMVJ step raises the residual (from its third on; counted in
       ``imvj_restarts``) or that does not converge drops J and goes on with IQN-ILS and its
       reused windows, which also serve the windows until J is rebuilt (J is updated only by
-      windows that converged without a drop); a second rise hands to Aitken as above. Measured on
+      windows that converged without a rise); a second rise hands to Aitken as above. A window
+      without J gets the same two chances on IQN-ILS: handing it to Aitken at its first rise,
+      as plain IQN-ILS does, diverged the gate at t = 1.6 ms, in the start from rest.
+      J lives on the structure's interface nodes and is kept through re-maps; as in preCICE, a
+      J rebuilt from zero takes an unrelaxed step in the directions its first window's secants
+      did not explore. Measured on
       the gate (0.4 s, dt 2e-4): 2.11 sub-iterations a window against IQN-ILS's 2.50, the same
       peak, the force's step-to-step change 2.9 against 3.2 N/m rms. J updated by every window
       (the start from rest included) diverged the gate at t = 7 ms; J dropped where a window
@@ -446,40 +451,39 @@ class SerialImplicit(Scheme):
     def _imvj_update(self, r, u, V_new, W_new):
         """IQN-IMVJ: x_{k+1} = H(x_k) - J r, J = J_prev + (W - J_prev V)(V^T V)^-1 V^T."""
         rf = r.ravel()
-        Jp = self._imvj_J
-        x = u.ravel().copy()
-        if Jp is not None:
-            x -= Jp @ rf
-        if V_new:
-            V = np.stack([c.ravel() for c in reversed(V_new)], axis=1)   # newest first, as
-            W = np.stack([c.ravel() for c in reversed(W_new)], axis=1)   # IQN-ILS filters
-            if Jp is not None:
-                W = W - Jp @ V
-            R = np.linalg.qr(V, mode="r")
-            d = np.abs(np.diag(R))
-            keep = d > self.iqn_filter * (d.max() if d.size else 1.0)
-            if keep.any():
-                alpha = np.linalg.lstsq(V[:, keep], -rf, rcond=None)[0]
-                x += W[:, keep] @ alpha
-        elif Jp is None:
-            return None
+        Jp = self._imvj_J                   # (the caller calls this only with a J)
+        x = u.ravel() - Jp @ rf
+        pairs = self._imvj_pairs(V_new, W_new)
+        if pairs is not None:
+            V, W = pairs
+            alpha = np.linalg.lstsq(V, -rf, rcond=None)[0]
+            x += (W - Jp @ V) @ alpha
         return x.reshape(u.shape)
 
-    def _imvj_close(self, V_new, W_new):
-        """At a window's end: J_prev <- J_prev + (W - J_prev V) pinv(V)."""
+    def _imvj_pairs(self, V_new, W_new):
+        """This window's secant pairs as columns (V, W), newest first, at most as many as the
+        unknowns, those adding little to V's span dropped (as IQN-ILS filters); None: none."""
         if not V_new:
+            return None
+        cap = min(len(V_new), V_new[0].size)
+        V = np.stack([c.ravel() for c in reversed(V_new[-cap:])], axis=1)
+        W = np.stack([c.ravel() for c in reversed(W_new[-cap:])], axis=1)
+        d = np.abs(np.diag(np.linalg.qr(V, mode="r")))
+        keep = d > self.iqn_filter * d.max()
+        if not keep.any():
+            return None
+        return V[:, keep], W[:, keep]
+
+    def _imvj_close(self, V_new, W_new):
+        """At a window's end: J_prev <- J_prev + (W - J_prev V) pinv(V), the matrix nearest
+        J_prev (Frobenius) that maps this window's V onto its W; J_prev = 0 at the start."""
+        pairs = self._imvj_pairs(V_new, W_new)
+        if pairs is None:
             return
-        V = np.stack([c.ravel() for c in reversed(V_new)], axis=1)
-        W = np.stack([c.ravel() for c in reversed(W_new)], axis=1)
+        V, W = pairs
         Jp = self._imvj_J
         if Jp is None:
             Jp = np.zeros((V.shape[0], V.shape[0]))
-        R = np.linalg.qr(V, mode="r")
-        d = np.abs(np.diag(R))
-        keep = d > self.iqn_filter * (d.max() if d.size else 1.0)
-        if not keep.any():
-            return
-        V, W = V[:, keep], W[:, keep]
         self._imvj_J = Jp + (W - Jp @ V) @ np.linalg.pinv(V)
 
     def _iqn_update(self, r, u, V_new, W_new, imvj=False):
@@ -575,11 +579,15 @@ class SerialImplicit(Scheme):
                     W_new.append(u - u_old)
                 s_old, u_old = r, u
                 if imvj_on and k > 2 and res > log[-2]:
-                    # IMVJ's step raised it: its Jacobian is dropped and IQN-ILS (this window's
-                    # and the reused windows' secants) goes on; a second rise hands to Aitken
+                    # IMVJ's step raised it: its Jacobian is dropped (if it had one: a window
+                    # without is on IQN-ILS already) and IQN-ILS (this window's and the reused
+                    # windows' secants) goes on; a second rise hands to Aitken. (Handing a
+                    # window without J to Aitken at its first rise, as plain IQN-ILS does,
+                    # diverged the gate at t = 1.6 ms: the start from rest needs the chance.)
                     imvj_on = False
-                    self._imvj_J = None
-                    self.imvj_restarts += 1
+                    if self._imvj_J is not None:
+                        self._imvj_J = None
+                        self.imvj_restarts += 1
                 elif iqn_on and k > 2 and res > log[-2]:
                     # the window's third or a later residual is above the one before (a
                     # quasi-Newton step raised it: a start from rest, a changed flow): Aitken,
@@ -587,6 +595,7 @@ class SerialImplicit(Scheme):
                     # first: measured on the gate, falling back there too took 3.99
                     # sub-iterations a window against 2.45)
                     iqn_on = False             # (r_old is None: Aitken starts at omega_0)
+                    imvj_on = False            # (a window that fell back does not update J)
                     self.iqn_fallbacks += 1
             if cfg.acceleration in ("iqn-ils", "iqn-imvj") and iqn_on:
                 x_new = self._iqn_update(r, u, V_new, W_new, imvj_on)

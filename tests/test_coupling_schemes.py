@@ -252,6 +252,40 @@ def test_iqn_imvj_carries_the_jacobian_across_windows():
     assert "iqn_fallbacks" in runs["iqn-imvj", 0][2]
 
 
+def test_iqn_imvj_jacobian_update_and_step():
+    """The window-end update is the matrix nearest the last J that maps this window's V onto its
+    W: J V = W, and J unchanged on vectors orthogonal to V; a step is x = H(x_k) - J r_k with J
+    so updated by the window's pairs so far; more pairs than unknowns keep the newest."""
+    fl, so = added_mass_case()                       # 6 nodes x 2 = 12 unknowns
+    s = make_scheme(cfg(scheme="serial-implicit", acceleration="iqn-imvj"), fl, so)
+    rng = np.random.default_rng(3)
+    shape = s.u.shape
+    pair = lambda k: ([rng.standard_normal(shape) for _ in range(k)],
+                      [rng.standard_normal(shape) for _ in range(k)])
+    V1, W1 = pair(3)
+    s._imvj_close(V1, W1)
+    J1 = s._imvj_J.copy()
+    V = np.stack([c.ravel() for c in V1], axis=1)
+    np.testing.assert_allclose(J1 @ V, np.stack([c.ravel() for c in W1], axis=1), atol=1e-12)
+    V2, W2 = pair(2)
+    u, r = rng.standard_normal(shape), rng.standard_normal(shape)
+    x = s._iqn_update(r, u, V2, W2, imvj=True)
+    s._imvj_close(V2, W2)
+    J2 = s._imvj_J
+    np.testing.assert_allclose(x.ravel(), u.ravel() - J2 @ r.ravel(), atol=1e-12)
+    V = np.stack([c.ravel() for c in V2], axis=1)
+    np.testing.assert_allclose(J2 @ V, np.stack([c.ravel() for c in W2], axis=1), atol=1e-12)
+    z = rng.standard_normal(V.shape[0])
+    z -= V @ np.linalg.lstsq(V, z, rcond=None)[0]    # orthogonal to this window's V
+    np.testing.assert_allclose(J2 @ z, J1 @ z, atol=1e-12)
+    V3, W3 = pair(14)                                # more pairs than the 12 unknowns
+    assert s._iqn_update(r, u, V3, W3, imvj=True).shape == shape
+    s._imvj_close(V3, W3)
+    Vn = np.stack([c.ravel() for c in V3[-12:]], axis=1)
+    np.testing.assert_allclose(s._imvj_J @ Vn, np.stack([c.ravel() for c in W3[-12:]], axis=1),
+                               atol=1e-8)
+
+
 def test_iqn_imvj_refuses_an_interface_too_large_for_its_dense_jacobian(monkeypatch):
     monkeypatch.setattr(SerialImplicit, "IMVJ_MAX_DOFS", 10)
     fl, so = added_mass_case()                       # 6 nodes x 2 = 12 unknowns

@@ -98,10 +98,11 @@ def test_a_value_for_a_table_is_a_config_error(tmp_path, capsys):
 
 
 def test_iqn_ils_hands_a_window_to_aitken_when_its_step_raises_the_residual(tmp_path):
-    """The scene's IQN-ILS, from rest (the first windows, where the secants of the windows
-    before describe a flow that has changed): a quasi-Newton step that raises the residual
-    hands the window to Aitken, and every window converges, to within the coupling tolerance
-    of Aitken's free end."""
+    """IQN-ILS from rest (the first windows, where the secants of the windows before describe
+    a flow that has changed): a quasi-Newton step that raises the residual hands the window to
+    Aitken, and every window converges, to within the coupling tolerance of Aitken's free end.
+    The scene's IQN-IMVJ drops its Jacobian where its step raises the residual (and goes on with
+    IQN-ILS), with the same result."""
     tips = {}
     for acc in ("iqn-ils", "iqn-imvj", "aitken"):
         out = tmp_path / acc
