@@ -69,6 +69,9 @@ class StepReport:
     wall_s: float
 
 
+#: the quasi-Newton accelerations (secant pairs kept, IQN-ILS's Aitken fallback)
+QUASI_NEWTON = ("iqn-ils", "iqn-imvj")
+
 #: ``convergence_measure = "increment"``: |u - u_n| floored at this fraction of |u|
 INCREMENT_FLOOR = 1e-3
 
@@ -442,7 +445,7 @@ class SerialImplicit(Scheme):
 
     def summary(self):
         d = super().summary()
-        if self.cfg.acceleration in ("iqn-ils", "iqn-imvj"):
+        if self.cfg.acceleration in QUASI_NEWTON:
             d["iqn_fallbacks"] = self.iqn_fallbacks
         if self.cfg.acceleration == "iqn-imvj":
             d["imvj_restarts"] = self.imvj_restarts
@@ -466,8 +469,14 @@ class SerialImplicit(Scheme):
         if not V_new:
             return None
         cap = min(len(V_new), V_new[0].size)
-        V = np.stack([c.ravel() for c in reversed(V_new[-cap:])], axis=1)
-        W = np.stack([c.ravel() for c in reversed(W_new[-cap:])], axis=1)
+        return self._independent(list(reversed(V_new[-cap:])), list(reversed(W_new[-cap:])))
+
+    def _independent(self, Vc, Wc):
+        """Columns V, W of the secant pairs ``Vc``, ``Wc`` (newest first), without those whose
+        QR diagonal is below ``iqn_filter`` of the largest (near-dependent secants); None:
+        none left."""
+        V = np.stack([c.ravel() for c in Vc], axis=1)
+        W = np.stack([c.ravel() for c in Wc], axis=1)
         d = np.abs(np.diag(np.linalg.qr(V, mode="r")))
         keep = d > self.iqn_filter * d.max()
         if not keep.any():
@@ -482,9 +491,8 @@ class SerialImplicit(Scheme):
             return
         V, W = pairs
         Jp = self._imvj_J
-        if Jp is None:
-            Jp = np.zeros((V.shape[0], V.shape[0]))
-        self._imvj_J = Jp + (W - Jp @ V) @ np.linalg.pinv(V)
+        self._imvj_J = (W @ np.linalg.pinv(V) if Jp is None
+                        else Jp + (W - Jp @ V) @ np.linalg.pinv(V))
 
     def _iqn_update(self, r, u, V_new, W_new, imvj=False):
         """x_{k+1} = H(x_k) + W alpha, alpha = argmin |V alpha + r| (None: no pairs yet)."""
@@ -498,26 +506,23 @@ class SerialImplicit(Scheme):
         if not Vc:
             return None
         cap = max(1, min(len(Vc), r.size))
-        V = np.stack([c.ravel() for c in Vc[:cap]], axis=1)
-        W = np.stack([c.ravel() for c in Wc[:cap]], axis=1)
-        # QR with the columns that add little dropped (near-dependent secants)
-        R = np.linalg.qr(V, mode="r")
-        d = np.abs(np.diag(R))
-        keep = d > self.iqn_filter * (d.max() if d.size else 1.0)
-        if not keep.any():
+        pairs = self._independent(Vc[:cap], Wc[:cap])
+        if pairs is None:
             return None
-        alpha = np.linalg.lstsq(V[:, keep], -r.ravel(), rcond=None)[0]
-        return u + (W[:, keep] @ alpha).reshape(u.shape)
+        V, W = pairs
+        alpha = np.linalg.lstsq(V, -r.ravel(), rcond=None)[0]
+        return u + (W @ alpha).reshape(u.shape)
 
     def _iterate(self):
         cfg = self.cfg
+        qn = cfg.acceleration in QUASI_NEWTON
         # checkpoint
         cp_fluid = self.fluid.save_state()
         cp_solid = self.solid.save_state()
         u0, v0, F0_nodes = self.u, self.v, self.force_nodes
         up0, _, th0 = self._wall(u0)
         ug, vg = self.u.copy(), self.v.copy()    # guess: the last accepted values
-        if cfg.acceleration in ("iqn-ils", "iqn-imvj") and cfg.wall_velocity == "structure":
+        if qn and cfg.wall_velocity == "structure":
             ug = ug + self.window_dt * vg        # ... moved on at their velocity (consistent
             #                                      with vg(ug) below: vg = v0 here)
         elif cfg.extrapolation_order >= 1 and self._du_last is not None:
@@ -573,7 +578,7 @@ class SerialImplicit(Scheme):
             if k == cfg.max_iterations:
                 break
             # relax
-            if cfg.acceleration in ("iqn-ils", "iqn-imvj"):
+            if qn:
                 if u_old is not None:        # a secant pair of H, however x moved
                     V_new.append(r - s_old)
                     W_new.append(u - u_old)
@@ -597,7 +602,7 @@ class SerialImplicit(Scheme):
                     iqn_on = False             # (r_old is None: Aitken starts at omega_0)
                     imvj_on = False            # (a window that fell back does not update J)
                     self.iqn_fallbacks += 1
-            if cfg.acceleration in ("iqn-ils", "iqn-imvj") and iqn_on:
+            if qn and iqn_on:
                 x_new = self._iqn_update(r, u, V_new, W_new, imvj_on)
                 omega = math.nan
                 if x_new is None:
@@ -625,7 +630,7 @@ class SerialImplicit(Scheme):
             # the velocity guess follows the relaxed displacement with Newmark's sensitivity
             # dv/du = 2/dt; the correction vanishes at convergence (vg -> the solid's v);
             # after an IQN-ILS fallback, IQN's rule, so that the kept secants stay of one map
-            if cfg.acceleration in ("iqn-ils", "iqn-imvj"):
+            if qn:
                 vg = (2.0 / self.window_dt) * (ug - u0) - v0
             else:
                 vg = v + (2.0 / self.window_dt) * (ug - u)
@@ -637,7 +642,7 @@ class SerialImplicit(Scheme):
                 self._imvj_close(V_new, W_new)
             else:
                 self._imvj_J = None
-        if cfg.acceleration in ("iqn-ils", "iqn-imvj") and cfg.time_windows_reused > 0:
+        if qn and cfg.time_windows_reused > 0:
             if V_new:
                 self._iqn_history.append((V_new, W_new))
             del self._iqn_history[:-cfg.time_windows_reused]

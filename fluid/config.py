@@ -52,7 +52,7 @@ class PPEConfig:
     # gate it cut the PPE phase by ~10 % a window, but the 1-element mesh of the gate's mesh
     # study diverged at 0.375 s with it (1 of 4 runs with perturbed PPE tolerances; 0 of 4
     # without): a marginal scene's trajectory changed within the solver tolerance
-    # (with Aitken). The gate and sabo scenes, coupled by IQN-ILS, set it: there every marginal
+    # (with Aitken). The gate and sabo scenes, coupled by IQN-IMVJ and IQN-ILS, set it: there every marginal
     # case completes and it saves 15-20 % of their implicit runs (README, method notes)
     reuse_repeat: bool = False
     prefix: str = "fluid_ppe_"

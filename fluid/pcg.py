@@ -35,7 +35,7 @@ is formed afresh and the Q r term above corrects the coarse residual left, so th
 still on the true residual (tested: without either, CG stalls or stops on a false residual).
 On the elastic gate's first 0.16 s it kept 1,733 of 2,537 set-ups, at the same 9.6 CG
 iterations per solve; it is off by default (``PPEConfig.reuse_repeat``: with Aitken a marginal
-scene's trajectory changed with it); the gate and sabo scenes, coupled by IQN-ILS, set it.
+scene's trajectory changed with it); the gate and sabo scenes (IQN-IMVJ, IQN-ILS) set it.
 """
 import numpy as np
 

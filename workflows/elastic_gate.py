@@ -6,8 +6,8 @@ clamped at its top; the gate bends and the water flows out beneath it.
         [--max-steps N] [--output-dir DIR] [--config FILE.toml] [--set section.key=value ...]
 
 Defaults (``workflows/scenes/elastic_gate.toml``): dx = 2.5 mm, dt = 2e-4 s, two-way implicit
-coupling (IQN-ILS, the last 4 windows' secants reused, Aitken where a step raises the residual;
-converged to 1e-3 of each window's move), t_end = 0.4 s. Exit codes: 0 done, 1 the run stopped (divergence, no
+coupling (IQN-IMVJ, the inverse Jacobian carried from window to window, with IQN-ILS and then
+Aitken where a step raises the residual; converged to 1e-3 of each window's move), t_end = 0.4 s. Exit codes: 0 done, 1 the run stopped (divergence, no
 convergence, a dead peer; outputs flushed), 2 bad config or mesh (before anything runs).
 
 Scene (``[scene]``, metres; x along the tank, y up; the bed is y = 0):
