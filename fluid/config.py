@@ -145,6 +145,11 @@ class FluidConfig:
     # "auto": 0 (a search every step) until a coupling first repeats a step (implicit
     # sub-iterations, which move only the wall, by microns), then AUTO_SKIN
     neighbour_skin: Union[float, Literal["auto"]] = "auto"
+    # a repeated step (an implicit coupling's sub-iteration: the fluid restored, the wall moved
+    # by microns) sweeps again, in the predictor and the PPE assembly, only the rows the moved
+    # particles reach; the others keep their values from the step's last sweep (bit-identical
+    # to sweeping all: fluid.solver.SPHSolver._repeat_rows). 2-D, without turbulence or wall model
+    partial_repeat: bool = True
     expected_speed: float = 0.0
     speed_limit_factor: float = 20.0
     ppe: PPEConfig = field(default_factory=PPEConfig)

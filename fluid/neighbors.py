@@ -272,6 +272,8 @@ def build(x, h, kernel_kind, alpha_value, out=None, skin=0.0, ids=None):
     if out is None:
         out = {}
     n = x.shape[0]
+    out["builds"] = out.get("builds", 0) + 1
+    out["changed"], out["same_pattern"] = None, False     # (``_filter`` may narrow it)
     if skin > 0.0 and ids is not None:
         ref = out.get("x_ref")
         if (ref is not None and ref.shape == x.shape and out.get("skin") == skin
@@ -312,12 +314,32 @@ def _moved(x, x_last, mark):
     return m
 
 
+@njit(inline="always")
+def _same_row(i, x, h, slab, ccount, start, nbr):
+    """Whether row i's candidates within 2h are the row's present neighbours (the same
+    indices in the same order; the counts are known to be equal)."""
+    dim = x.shape[1]
+    r2max = 4.0 * h * h
+    xi0 = x[i, 0]
+    xi1 = x[i, 1] if dim > 1 else 0.0
+    xi2 = x[i, 2] if dim > 2 else 0.0
+    s = start[i]
+    for k in range(ccount[i]):
+        j = slab[i, k]
+        if _r2(xi0, xi1, xi2, x, j, dim) < r2max:
+            if nbr[s] != j:
+                return False
+            s += 1
+    return True
+
+
 @njit
 def _refilter(x, h, a, kind, slab, ccount, start, nbr, W, F, mark, dirty):
     """Rows ``_filter`` would change when only the particles marked moved: those of the moved
     particles and of their candidates (candidacy is symmetric), filtered again in place.
-    Returns False, with nothing written, when one of them gains or loses a pair (the CSR
-    layout changes: filter them all)."""
+    Returns (the number of those rows, listed in ``dirty``, whether each keeps its neighbours'
+    indices: only W and F changed); -1, with nothing written, when one of them gains or loses
+    a pair (the CSR layout changes: filter them all)."""
     n = x.shape[0]
     nd = 0
     for i in range(n):
@@ -334,10 +356,13 @@ def _refilter(x, h, a, kind, slab, ccount, start, nbr, W, F, mark, dirty):
     for q in range(nd):
         i = dirty[q]
         if _count_row(i, x, h, slab, ccount) != start[i + 1] - start[i]:
-            return False
+            return -1, False
+    same = True
     for q in range(nd):
+        if same and not _same_row(dirty[q], x, h, slab, ccount, start, nbr):
+            same = False
         _pack_row(dirty[q], x, h, a, kind, slab, ccount, start, nbr, W, F)
-    return True
+    return nd, same
 
 
 #: the partial re-filter applies while at most this fraction of the particles moved
@@ -350,7 +375,13 @@ def _filter(x, h, kernel_kind, alpha_value, out, n):
     When the last filter ran on the same candidates and only a few particles moved since (an
     implicit coupling's repeated step: the fluid restored bit for bit, the wall moved by
     microns), only their rows and their candidates' rows are filtered again, in place; the
-    result is the same as a full filter's."""
+    result is the same as a full filter's.
+
+    What changed since the last filter is left in ``out`` for a caller that keeps per-row
+    results (``fluid.solver``'s repeated steps): ``out["changed"]`` is None (any row may have
+    changed) or the rows filtered again (empty: none), and ``out["same_pattern"]`` tells
+    whether those kept their neighbours' indices (``build`` counts its calls in
+    ``out["builds"]``)."""
     ccount = out["ccount"]
     last = out.get("x_filt")
     if (last is not None and last.shape == x.shape
@@ -361,13 +392,16 @@ def _filter(x, h, kernel_kind, alpha_value, out, n):
         npair = int(start[-1])
         nbr, W, F = out["nbr"], out["W"], out["F"]
         if moved == 0:
+            out["changed"], out["same_pattern"] = out["dirty"][:0], True
             return start, nbr[:npair], W[:npair], F[:npair]
-        if moved <= REFILTER_FRACTION * n and _refilter(
-                x, h, alpha_value, kernel_kind, out["slab"], ccount, start, nbr, W, F, mark,
-                out["dirty"]):
-            out["refilters"] = out.get("refilters", 0) + 1
-            last[:] = x
-            return start, nbr[:npair], W[:npair], F[:npair]
+        if moved <= REFILTER_FRACTION * n:
+            nd, same = _refilter(x, h, alpha_value, kernel_kind, out["slab"], ccount, start,
+                                 nbr, W, F, mark, out["dirty"])
+            if nd >= 0:
+                out["refilters"] = out.get("refilters", 0) + 1
+                out["changed"], out["same_pattern"] = out["dirty"][:nd], same
+                last[:] = x
+                return start, nbr[:npair], W[:npair], F[:npair]
     count = np.empty(n, np.int64)
     _filter_count(x, h, out["slab"], ccount, count)
     start = np.zeros(n + 1, np.int64)

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from petsc4py import PETSc
 
-from fluid import kernels, neighbors, sph
+from fluid import kernels, neighbors, sph, sph2d
 from fluid.pcg import DeflatedICC
 from fluid.config import FluidConfig
 from fluid.geometry import FLUID, MOVING
@@ -129,6 +129,8 @@ class SPHSolver:
                                  c.blocks)
         self._ppe_hints = {}  # step n -> (dt, p' by particle id) of the last steps solved
         self._repeated = False
+        self._rep = None          # a repeated step's last sweep (_keep_sweep)
+        self.partial_repeats = 0  # repeated steps that swept some rows only
         self.n_surface = 0
         self._check_dt_limits(cfg.expected_speed)
         self._refresh_neighbours()
@@ -399,26 +401,32 @@ class SPHSolver:
         tm["neighbours"] += t1 - t0
 
         # per-particle work arrays, reused between steps (reallocated when n changes);
-        # every entry the sweeps read is written first in this step (L and gradC: fluid only)
+        # every entry the sweeps read is written first in this step (L and gradC: fluid only),
+        # or, in a repeated step that sweeps some rows only, in the step's last sweep
         vstar = self._work("vstar", (n, self.dim))
         divr = self._work("divr", (n,))
         L = self._work("L", (n, self.dim, self.dim))
         rho = self._work("rho", (n,))
-        rho.fill(cfg.rho0)
         gradC = self._work("gradC", (n, self.dim))
         eta2 = 0.01 * self.h * self.h
         incremental = cfg.pressure_scheme == "incremental"
         if not incremental:
             self.p[:] = 0.0  # projection: the PPE solves for the whole p_{n+1}
+        part = self._repeat_rows(dt)        # None: sweep every row
         nu_t = self._work("nu_t", (n,))
         if cfg.turbulence == "sps":
             sph.eddy_viscosity(self.x, self.v, self.kind, self.start, self.nbr, self.F, self.V,
                                (cfg.smagorinsky * self.dx) ** 2, nu_t)
         else:
             nu_t.fill(0.0)
-        sph.predictor(self.x, self.v, self.p, self.kind, self.start, self.nbr, self.W, self.F,
-                      self.V, cfg.rho0, cfg.nu, nu_t, eta2, self.g, dt, self.w_dx, self.W0,
-                      cfg.gradient == "corrected", self.gscale, vstar, divr, L, rho, gradC)
+        args = (self.x, self.v, self.p, self.kind, self.start, self.nbr, self.W, self.F,
+                self.V, cfg.rho0, cfg.nu, nu_t, eta2, self.g, dt, self.w_dx, self.W0,
+                cfg.gradient == "corrected", self.gscale, vstar, divr, L, rho, gradC)
+        if part is None:
+            rho.fill(cfg.rho0)
+            sph.predictor(*args)
+        else:
+            sph2d.predictor_rows(part["d1"], *args)
         if cfg.wall_model == "log-law":
             self.wall_tau = self._work("wall_tau", (n,))
             sph.wall_function(self.x, self.v, self.kind, self.start, self.nbr, self.W, self.F,
@@ -427,34 +435,57 @@ class SPHSolver:
         tm["predictor"] += t2 - t1
 
         row_of = self._work("row_of", (n,), np.int64)
-        surface, nrow = sph.classify(self.kind, divr, cfg.surface_threshold * self.dim, self._wet,
-                                     row_of)
-        nrow = sph.anchor_clusters(self.x, self.kind, self.g, self.start, self.nbr, surface, row_of)
-        self.n_surface = int(surface.sum())
-        self.surface = surface
+        threshold = cfg.surface_threshold * self.dim
+        last = self._rep
+        if part is not None and not (self._pairs["same_pattern"] and sph.same_classes(
+                part["d1"], self.kind, divr, threshold, self._wet, last["surface0"], last["wet"])):
+            part = None     # a row changed sides, or a pair changed: assemble afresh
         div = self._work("div", (n,))
         form = {"corrected": 0, "difference": 1, "printed": 2}[cfg.divergence]
-        sph.divergence(self.x, vstar, self.kind, row_of, self.start, self.nbr, self.F, L, self.V, form, div)
-        self.div = div
-        counts = np.empty(nrow, np.int64)
-        sph.ppe_count(self.kind, row_of, self.start, self.nbr, counts)
-        indptr = np.zeros(nrow + 1, PETSc.IntType)
-        np.cumsum(counts, out=indptr[1:])
-        nnz = int(indptr[-1])
-        indices = np.empty(nnz, PETSc.IntType)
-        data = np.empty(nnz)
-        b = np.empty(nrow)
         scale = self._work("scale", (n,))
-        sph.ppe_fill(self.x, self.p, self.kind, row_of, self.start, self.nbr, self.F, self.V,
-                     cfg.rho0, dt, div, rho / self.lattice_density, cfg.density_relaxation, cfg.laplacian == "normalised",
-                     indptr, indices, data, b, scale)
+        if part is None:
+            surface, nrow = sph.classify(self.kind, divr, threshold, self._wet, row_of)
+            surface0 = surface.copy() if self._repeated else None
+            nrow = sph.anchor_clusters(self.x, self.kind, self.g, self.start, self.nbr, surface,
+                                       row_of)
+            sph.divergence(self.x, vstar, self.kind, row_of, self.start, self.nbr, self.F, L,
+                           self.V, form, div)
+            counts = np.empty(nrow, np.int64)
+            sph.ppe_count(self.kind, row_of, self.start, self.nbr, counts)
+            indptr = np.zeros(nrow + 1, PETSc.IntType)
+            np.cumsum(counts, out=indptr[1:])
+            nnz = int(indptr[-1])
+            indices = np.empty(nnz, PETSc.IntType)
+            data = np.empty(nnz)
+            b = np.empty(nrow)
+            sph.ppe_fill(self.x, self.p, self.kind, row_of, self.start, self.nbr, self.F, self.V,
+                         cfg.rho0, dt, div, rho / self.lattice_density, cfg.density_relaxation,
+                         cfg.laplacian == "normalised", indptr, indices, data, b, scale)
+        else:
+            # the classes, the clusters' anchors and A's pattern are the last sweep's; the rows
+            # that the moved particles reach are filled again in place
+            surface, nrow, surface0 = last["surface"], last["nrow"], last["surface0"]
+            indptr, indices, data, b = last["ppe"]
+            d2 = part["d2"]
+            sph2d.divergence_rows(d2, self.x, vstar, self.kind, row_of, self.start, self.nbr,
+                                  self.F, L, self.V, form, div)
+            sph2d.ppe_fill_rows(d2, self.x, self.p, self.kind, row_of, self.start, self.nbr,
+                                self.F, self.V, cfg.rho0, dt, div, rho / self.lattice_density,
+                                cfg.density_relaxation, cfg.laplacian == "normalised", indptr,
+                                indices, data, b, scale)
+            self.partial_repeats += 1
+        self.n_surface = int(surface.sum())
+        self.surface = surface
+        self.div = div
+        if self._repeated:
+            self._keep_sweep(dt, surface, surface0, nrow, (indptr, indices, data, b),
+                             None if part is None else part["d1"])
         t3 = time.perf_counter()
         tm["ppe_assembly"] += t3 - t2
 
-        fluid = self.kind == FLUID
         pc = np.zeros(n)
-        fs = fluid & surface
-        pc[fs] = self._surface_pressure(fs, gradC) - self.p[fs]
+        sph.surface_correction(self.kind, surface, gradC, self.p, self.g, cfg.rho0, self.dx,
+                               cfg.surface_pressure == "zero", pc)
         if nrow:
             rows = row_of >= 0
             hint = self._ppe_hints.get(self.step_count) if cfg.ppe.warm_start_repeat else None
@@ -553,19 +584,49 @@ class SPHSolver:
         by_id[self.pid] = pc
         self._ppe_hints[self.step_count] = (dt, by_id)
 
-    def _surface_pressure(self, fs, gradC):
-        """Dirichlet value at free-surface particles. ``"zero"``: p = 0 at the particle.
-        ``"half-spacing"``: p = 0 on the free surface, which lies dx/2 beyond the particle along
-        the outward normal n = -grad C/|grad C|, so p_s = -rho0 g.n dx/2 (>= 0): the hydrostatic
-        part of the normal pressure gradient. (Adding the particle's own acceleration,
-        rho0 (a - g).n dx/2, feeds back on itself and was measured to blow up.)"""
-        if self.cfg.surface_pressure == "zero":
-            return 0.0
-        gc = gradC[fs]
-        norm = np.linalg.norm(gc, axis=1)
-        nrm = -gc / np.where(norm > 0, norm, 1.0)[:, None]
-        ps = -self.cfg.rho0 * (nrm @ self.g) * 0.5 * self.dx
-        return np.where(norm > 0, np.maximum(ps, 0.0), 0.0)
+    # --- repeated steps: sweeping only the rows a moved wall reaches ---------------------------
+    def _keep_sweep(self, dt, surface, surface0, nrow, ppe, rows=None):
+        """Remember this step's sweep for a repeat of it (``_repeat_rows``): its inputs (x, v,
+        p, kind, wet; ``rows``: only these differ from the last sweep's), its classes and PPE
+        arrays (its per-row outputs stay in the work arrays until the next step)."""
+        c = self._rep
+        if c is None or c["x"].shape != self.x.shape:
+            c = self._rep = {k: getattr(self, k).copy() for k in ("x", "v", "p", "kind")}
+            c["wet"] = self._wet.copy()
+        elif rows is not None:
+            for k in ("x", "v", "p", "kind"):
+                c[k][rows] = getattr(self, k)[rows]
+            c["wet"][rows] = self._wet[rows]
+        else:
+            for k in ("x", "v", "p", "kind"):
+                np.copyto(c[k], getattr(self, k))
+            np.copyto(c["wet"], self._wet)
+        c.update(key=(self.step_count, dt), builds=self._pairs["builds"], surface=surface,
+                 surface0=surface0, nrow=nrow, ppe=ppe)
+
+    def _repeat_rows(self, dt):
+        """A step repeated right after its last sweep, whose neighbour build changed a few
+        rows only (the wall moved): the rows to sweep again, ``{"d1": predictor rows, "d2":
+        divergence and PPE rows}`` (``sph.repeat_rows``); None: sweep every row. Rows outside
+        them read inputs that are bit for bit the last sweep's, so they would get the same
+        values. Measured on the elastic gate: ~10 % of the rows."""
+        c = self._rep
+        cfg = self.cfg
+        changed = self._pairs.get("changed")
+        if (c is None or not cfg.partial_repeat or changed is None or self.dim != 2
+                or cfg.turbulence != "none" or cfg.wall_model != "none"
+                or c["key"] != (self.step_count, dt) or c["builds"] + 1 != self._pairs["builds"]
+                or c["x"].shape != self.x.shape):
+            return None
+        n = self.x.shape[0]
+        mark = self._work("rep_mark", (n,), np.int8)
+        rows = self._work("rep_rows", (n,), np.int64)
+        n1, n2 = sph.repeat_rows(self.x, self.v, self.p, self.kind, self._wet, c["x"], c["v"],
+                                 c["p"], c["kind"], c["wet"], changed, self.start, self.nbr,
+                                 mark, rows)
+        if n2 > n // 2:
+            return None         # as cheap to sweep them all
+        return {"d1": rows[:n1], "d2": rows[:n2]}
 
     def _check_health(self):
         vmax, arg = sph.max_speed(self.v, self.kind)

@@ -93,6 +93,94 @@ def wall_pressure(x, p, kind, v, v_prev, dt, start, nbr, W, g, rho0, out_p, out_
         out_wet[i] = den
 
 
+@njit
+def repeat_rows(x, v, p, kind, wet, x0, v0, p0, kind0, wet0, changed, start, nbr, mark, rows):
+    """The rows a repeated step must sweep again, against the inputs ``x0, v0, p0, kind0,
+    wet0`` of the step's last sweep (its outputs still in the work arrays). ``changed``: the
+    rows whose pairs the neighbour build changed (``neighbors.build``'s ``out["changed"]``).
+
+        A  = {i: x_i, v_i, p_i, kind_i or wet_i differs (bit for bit)}
+        D1 = A + N(A) + changed      the predictor's rows (row i reads its pairs and their
+                                     x, v, p): u*, div r, L, rho, grad C
+        D2 = D1 + N(D1)              the divergence's and the PPE's rows (row i reads u*_j,
+                                     and rho_i, div u*_i, grad C at its Dirichlet neighbours)
+
+    N: the neighbours in the present pairs (symmetric; a row whose pairs changed is in
+    ``changed``). Writes ``rows[:n1]`` = D1, ``rows[n1:n2]`` = D2 - D1, each ascending, and
+    returns (n1, n2). ``mark`` (int8, n): 1 in A, 2 in D1 - A, 3 in D2 - D1, else 0."""
+    n, dim = x.shape
+    for i in range(n):
+        c = kind[i] != kind0[i] or p[i] != p0[i] or wet[i] != wet0[i]
+        for d in range(dim):
+            if x[i, d] != x0[i, d] or v[i, d] != v0[i, d]:
+                c = True
+        mark[i] = 1 if c else 0
+    for q in range(changed.shape[0]):
+        if mark[changed[q]] == 0:
+            mark[changed[q]] = 2
+    for i in range(n):
+        if mark[i] == 1:
+            for k in range(start[i], start[i + 1]):
+                if mark[nbr[k]] == 0:
+                    mark[nbr[k]] = 2
+    for i in range(n):
+        if mark[i] == 1 or mark[i] == 2:
+            for k in range(start[i], start[i + 1]):
+                if mark[nbr[k]] == 0:
+                    mark[nbr[k]] = 3
+    n1 = 0
+    for i in range(n):
+        if mark[i] == 1 or mark[i] == 2:
+            rows[n1] = i
+            n1 += 1
+    n2 = n1
+    for i in range(n):
+        if mark[i] == 3:
+            rows[n2] = i
+            n2 += 1
+    return n1, n2
+
+
+@njit
+def same_classes(rows, kind, divr, threshold_divr, wet, surface0, wet0):
+    """Whether ``classify`` puts each of ``rows`` where it did in the step's last sweep
+    (``surface0``: its free-surface flags, ``wet0``: its wet sums)."""
+    for q in range(rows.shape[0]):
+        i = rows[q]
+        if kind[i] == 0:
+            if (divr[i] < threshold_divr) != surface0[i]:
+                return False
+        elif (wet[i] > 0.0) != (wet0[i] > 0.0):
+            return False
+    return True
+
+
+@njit
+def surface_correction(kind, surface, gradC, p, g, rho0, dx, zero, pc):
+    """The Dirichlet rows' p' = p_s - p_n at the free-surface fluid particles (``pc``, left
+    as it is elsewhere). ``zero``: p_s = 0 at the particle. Otherwise ("half-spacing") p = 0
+    on the free surface, which lies dx/2 beyond the particle along the outward normal
+    n = -grad C/|grad C|, so p_s = max(-rho0 g.n dx/2, 0) (0 where grad C = 0): the hydrostatic
+    part of the normal pressure gradient. (Adding the particle's own acceleration,
+    rho0 (a - g).n dx/2, feeds back on itself and was measured to blow up.)"""
+    n, dim = gradC.shape
+    for i in range(n):
+        if kind[i] != 0 or not surface[i]:
+            continue
+        ps = 0.0
+        if not zero:
+            s = 0.0
+            for d in range(dim):
+                s += gradC[i, d] * gradC[i, d]
+            norm = math.sqrt(s)
+            if norm > 0.0:
+                dot = 0.0
+                for d in range(dim):
+                    dot += (-gradC[i, d] / norm) * g[d]
+                ps = max(-rho0 * dot * 0.5 * dx, 0.0)
+        pc[i] = ps - p[i]
+
+
 @pjit
 def eddy_viscosity(x, v, kind, start, nbr, F, V, cs_dx2, out):
     """Smagorinsky's sub-particle-scale eddy viscosity (Gotoh, Shao & Memita 2004; Dalrymple

@@ -24,171 +24,218 @@ def _apply_L(L, i, a, b):
     return r0, r1
 
 
+@njit(inline="always")
+def _predictor_row(i, x, v, p, kind, start, nbr, W, F, V, rho0, nu, nu_t, eta2, g, dt, w_dx, W0,
+                   correct, gscale, vstar, divr, L, rho, gradC):
+    """Row i of ``predictor``."""
+    if kind[i] != 0:
+        vstar[i, 0] = v[i, 0]
+        vstar[i, 1] = v[i, 1]
+        return
+    a0 = 0.0
+    a1 = 0.0
+    p0 = 0.0
+    p1 = 0.0
+    m00 = 0.0
+    m01 = 0.0
+    m10 = 0.0
+    m11 = 0.0
+    c0 = 0.0
+    c1 = 0.0
+    dr = 0.0
+    ws = W0
+    xi0 = x[i, 0]
+    xi1 = x[i, 1]
+    vi0 = v[i, 0]
+    vi1 = v[i, 1]
+    pi = p[i]
+    nti = nu_t[i]
+    for k in range(start[i], start[i + 1]):
+        j = nbr[k]
+        f = F[k]
+        x0 = xi0 - x[j, 0]
+        x1 = xi1 - x[j, 1]
+        r2 = 0.0
+        r2 += x0 * x0
+        r2 += x1 * x1
+        pp = V * (pi + p[j]) / rho0 * f
+        nut = nti + (nu_t[j] if kind[j] == 0 else nti)
+        visc = V * (2.0 * nu + nut) * f * r2 / (r2 + eta2)
+        t = W[k] / w_dx
+        t2 = t * t
+        shift = V * f * (1.0 + 0.2 * t2 * t2)
+        p0 -= pp * x0
+        a0 += visc * (vi0 - v[j, 0])
+        c0 += shift * x0
+        m00 -= V * f * x0 * x0
+        m01 -= V * f * x0 * x1
+        p1 -= pp * x1
+        a1 += visc * (vi1 - v[j, 1])
+        c1 += shift * x1
+        m10 -= V * f * x1 * x0
+        m11 -= V * f * x1 * x1
+        dr -= V * f * r2
+        ws += W[k]
+    divr[i] = dr
+    rho[i] = rho0 * V * ws
+    det = m00 * m11 - m01 * m10
+    if abs(det) > 0.05:
+        L[i, 0, 0] = m11 / det
+        L[i, 1, 1] = m00 / det
+        L[i, 0, 1] = -m01 / det
+        L[i, 1, 0] = -m10 / det
+    else:
+        L[i, 0, 0] = 1.0
+        L[i, 1, 1] = 1.0
+        L[i, 0, 1] = 0.0
+        L[i, 1, 0] = 0.0
+    if correct:
+        gp0, gp1 = _apply_L(L, i, p0, p1)
+    else:
+        gp0 = p0 * gscale
+        gp1 = p1 * gscale
+    vstar[i, 0] = vi0 + dt * (gp0 + a0 + g[0])
+    gradC[i, 0] = c0
+    vstar[i, 1] = vi1 + dt * (gp1 + a1 + g[1])
+    gradC[i, 1] = c1
+
+
 @pjit
 def predictor(x, v, p, kind, start, nbr, W, F, V, rho0, nu, nu_t, eta2, g, dt, w_dx, W0, correct, gscale,
               vstar, divr, L, rho, gradC):
     """``fluid.sph.predictor`` in 2-D."""
-    n = x.shape[0]
-    for i in prange(n):
-        if kind[i] != 0:
-            vstar[i, 0] = v[i, 0]
-            vstar[i, 1] = v[i, 1]
-            continue
-        a0 = 0.0
-        a1 = 0.0
-        p0 = 0.0
-        p1 = 0.0
-        m00 = 0.0
-        m01 = 0.0
-        m10 = 0.0
-        m11 = 0.0
-        c0 = 0.0
-        c1 = 0.0
-        dr = 0.0
-        ws = W0
-        xi0 = x[i, 0]
-        xi1 = x[i, 1]
-        vi0 = v[i, 0]
-        vi1 = v[i, 1]
-        pi = p[i]
-        nti = nu_t[i]
-        for k in range(start[i], start[i + 1]):
-            j = nbr[k]
-            f = F[k]
-            x0 = xi0 - x[j, 0]
-            x1 = xi1 - x[j, 1]
-            r2 = 0.0
-            r2 += x0 * x0
-            r2 += x1 * x1
-            pp = V * (pi + p[j]) / rho0 * f
-            nut = nti + (nu_t[j] if kind[j] == 0 else nti)
-            visc = V * (2.0 * nu + nut) * f * r2 / (r2 + eta2)
-            t = W[k] / w_dx
-            t2 = t * t
-            shift = V * f * (1.0 + 0.2 * t2 * t2)
-            p0 -= pp * x0
-            a0 += visc * (vi0 - v[j, 0])
-            c0 += shift * x0
-            m00 -= V * f * x0 * x0
-            m01 -= V * f * x0 * x1
-            p1 -= pp * x1
-            a1 += visc * (vi1 - v[j, 1])
-            c1 += shift * x1
-            m10 -= V * f * x1 * x0
-            m11 -= V * f * x1 * x1
-            dr -= V * f * r2
-            ws += W[k]
-        divr[i] = dr
-        rho[i] = rho0 * V * ws
-        det = m00 * m11 - m01 * m10
-        if abs(det) > 0.05:
-            L[i, 0, 0] = m11 / det
-            L[i, 1, 1] = m00 / det
-            L[i, 0, 1] = -m01 / det
-            L[i, 1, 0] = -m10 / det
+    for i in prange(x.shape[0]):
+        _predictor_row(i, x, v, p, kind, start, nbr, W, F, V, rho0, nu, nu_t, eta2, g, dt, w_dx,
+                       W0, correct, gscale, vstar, divr, L, rho, gradC)
+
+
+@njit
+def predictor_rows(rows, x, v, p, kind, start, nbr, W, F, V, rho0, nu, nu_t, eta2, g, dt, w_dx, W0,
+                   correct, gscale, vstar, divr, L, rho, gradC):
+    """``predictor`` on the rows ``rows`` alone (the same values, bit for bit; the
+    other rows are left as they are; serial: a repeated step's few rows)."""
+    for q in range(rows.shape[0]):
+        _predictor_row(rows[q], x, v, p, kind, start, nbr, W, F, V, rho0, nu, nu_t, eta2, g, dt,
+                       w_dx, W0, correct, gscale, vstar, divr, L, rho, gradC)
+
+
+@njit(inline="always")
+def _divergence_row(i, x, vstar, kind, row_of, start, nbr, F, L, V, form, out):
+    """Row i of ``divergence``."""
+    if row_of[i] < 0:
+        out[i] = 0.0
+        return
+    f_i = form if kind[i] == 0 else 1
+    acc = 0.0
+    xi0 = x[i, 0]
+    xi1 = x[i, 1]
+    ui0 = vstar[i, 0]
+    ui1 = vstar[i, 1]
+    for k in range(start[i], start[i + 1]):
+        j = nbr[k]
+        f = F[k]
+        x0 = xi0 - x[j, 0]
+        x1 = xi1 - x[j, 1]
+        if f_i == 2:
+            acc += V * (ui0 + vstar[j, 0]) * f * x0
+            acc += V * (ui1 + vstar[j, 1]) * f * x1
+        elif f_i == 1:
+            acc += V * (vstar[j, 0] - ui0) * f * x0
+            acc += V * (vstar[j, 1] - ui1) * f * x1
         else:
-            L[i, 0, 0] = 1.0
-            L[i, 1, 1] = 1.0
-            L[i, 0, 1] = 0.0
-            L[i, 1, 0] = 0.0
-        if correct:
-            gp0, gp1 = _apply_L(L, i, p0, p1)
-        else:
-            gp0 = p0 * gscale
-            gp1 = p1 * gscale
-        vstar[i, 0] = vi0 + dt * (gp0 + a0 + g[0])
-        gradC[i, 0] = c0
-        vstar[i, 1] = vi1 + dt * (gp1 + a1 + g[1])
-        gradC[i, 1] = c1
+            gd = 0.0
+            gd += L[i, 0, 0] * x0
+            gd += L[i, 0, 1] * x1
+            acc += V * (vstar[j, 0] - ui0) * f * gd
+            gd = 0.0
+            gd += L[i, 1, 0] * x0
+            gd += L[i, 1, 1] * x1
+            acc += V * (vstar[j, 1] - ui1) * f * gd
+    out[i] = acc
 
 
 @pjit
 def divergence(x, vstar, kind, row_of, start, nbr, F, L, V, form, out):
     """``fluid.sph.divergence`` in 2-D."""
-    n = x.shape[0]
-    for i in prange(n):
-        if row_of[i] < 0:
-            out[i] = 0.0
+    for i in prange(x.shape[0]):
+        _divergence_row(i, x, vstar, kind, row_of, start, nbr, F, L, V, form, out)
+
+
+@njit
+def divergence_rows(rows, x, vstar, kind, row_of, start, nbr, F, L, V, form, out):
+    """``divergence`` on the rows ``rows`` alone (the same values, bit for bit; the
+    other rows are left as they are; serial: a repeated step's few rows)."""
+    for q in range(rows.shape[0]):
+        _divergence_row(rows[q], x, vstar, kind, row_of, start, nbr, F, L, V, form, out)
+
+
+@njit(inline="always")
+def _ppe_fill_row(i, x, p, kind, row_of, start, nbr, F, V, rho0, dt, div, rho, alpha, normalise,
+                  indptr, indices, data, b, scale):
+    """Row i of ``ppe_fill``."""
+    r = row_of[i]
+    if r < 0:
+        return
+    diag = 0.0
+    lat = 0.0
+    rhs_d = 0.0
+    pos = indptr[r]
+    diag_pos = -1
+    xi0 = x[i, 0]
+    xi1 = x[i, 1]
+    for k in range(start[i], start[i + 1]):
+        j = nbr[k]
+        t = xi0 - x[j, 0]
+        r2 = 0.0
+        r2 += t * t
+        t = xi1 - x[j, 1]
+        r2 += t * t
+        a = -2.0 * V * F[k]
+        lat += a * r2
+        rj = row_of[j]
+        if rj < 0 and kind[j] != 0:
             continue
-        f_i = form if kind[i] == 0 else 1
-        acc = 0.0
-        xi0 = x[i, 0]
-        xi1 = x[i, 1]
-        ui0 = vstar[i, 0]
-        ui1 = vstar[i, 1]
-        for k in range(start[i], start[i + 1]):
-            j = nbr[k]
-            f = F[k]
-            x0 = xi0 - x[j, 0]
-            x1 = xi1 - x[j, 1]
-            if f_i == 2:
-                acc += V * (ui0 + vstar[j, 0]) * f * x0
-                acc += V * (ui1 + vstar[j, 1]) * f * x1
-            elif f_i == 1:
-                acc += V * (vstar[j, 0] - ui0) * f * x0
-                acc += V * (vstar[j, 1] - ui1) * f * x1
-            else:
-                gd = 0.0
-                gd += L[i, 0, 0] * x0
-                gd += L[i, 0, 1] * x1
-                acc += V * (vstar[j, 0] - ui0) * f * gd
-                gd = 0.0
-                gd += L[i, 1, 0] * x0
-                gd += L[i, 1, 1] * x1
-                acc += V * (vstar[j, 1] - ui1) * f * gd
-        out[i] = acc
+        diag += a
+        if rj >= 0:
+            if diag_pos < 0 and j > i:
+                diag_pos = pos
+                pos += 1
+            indices[pos] = rj
+            data[pos] = -a
+            pos += 1
+        else:
+            rhs_d += a * (-p[j])
+    if diag_pos < 0:
+        diag_pos = pos
+    indices[diag_pos] = r
+    data[diag_pos] = diag
+    s = 1.0
+    if normalise:
+        s = lat / 4.0 if lat > 0.0 else 1.0
+    scale[i] = s
+    src = (rho0 / dt) * div[i]
+    if kind[i] == 0 and rho[i] > rho0:
+        src += alpha * (rho0 - rho[i]) / (dt * dt)
+    b[r] = -s * src + rhs_d
 
 
 @pjit
 def ppe_fill(x, p, kind, row_of, start, nbr, F, V, rho0, dt, div, rho, alpha, normalise,
              indptr, indices, data, b, scale):
     """``fluid.sph.ppe_fill`` in 2-D."""
-    n = x.shape[0]
-    for i in prange(n):
-        r = row_of[i]
-        if r < 0:
-            continue
-        diag = 0.0
-        lat = 0.0
-        rhs_d = 0.0
-        pos = indptr[r]
-        diag_pos = -1
-        xi0 = x[i, 0]
-        xi1 = x[i, 1]
-        for k in range(start[i], start[i + 1]):
-            j = nbr[k]
-            t = xi0 - x[j, 0]
-            r2 = 0.0
-            r2 += t * t
-            t = xi1 - x[j, 1]
-            r2 += t * t
-            a = -2.0 * V * F[k]
-            lat += a * r2
-            rj = row_of[j]
-            if rj < 0 and kind[j] != 0:
-                continue
-            diag += a
-            if rj >= 0:
-                if diag_pos < 0 and j > i:
-                    diag_pos = pos
-                    pos += 1
-                indices[pos] = rj
-                data[pos] = -a
-                pos += 1
-            else:
-                rhs_d += a * (-p[j])
-        if diag_pos < 0:
-            diag_pos = pos
-        indices[diag_pos] = r
-        data[diag_pos] = diag
-        s = 1.0
-        if normalise:
-            s = lat / 4.0 if lat > 0.0 else 1.0
-        scale[i] = s
-        src = (rho0 / dt) * div[i]
-        if kind[i] == 0 and rho[i] > rho0:
-            src += alpha * (rho0 - rho[i]) / (dt * dt)
-        b[r] = -s * src + rhs_d
+    for i in prange(x.shape[0]):
+        _ppe_fill_row(i, x, p, kind, row_of, start, nbr, F, V, rho0, dt, div, rho, alpha, normalise,
+                      indptr, indices, data, b, scale)
+
+
+@njit
+def ppe_fill_rows(rows, x, p, kind, row_of, start, nbr, F, V, rho0, dt, div, rho, alpha, normalise,
+                  indptr, indices, data, b, scale):
+    """``ppe_fill`` on the rows ``rows`` alone (the same values, bit for bit; the
+    other rows are left as they are; serial: a repeated step's few rows)."""
+    for q in range(rows.shape[0]):
+        _ppe_fill_row(rows[q], x, p, kind, row_of, start, nbr, F, V, rho0, dt, div, rho, alpha,
+                      normalise, indptr, indices, data, b, scale)
 
 
 @pjit

@@ -187,6 +187,73 @@ def test_repeated_step_starts_its_ppe_from_its_own_last_solution():
     assert np.abs(s.p - p0).max() < 1e-3 * scale
 
 
+@pytest.mark.parametrize("scheme", ["projection", "incremental"])
+def test_a_repeated_step_sweeping_only_the_rows_a_moved_wall_reaches_is_bit_identical(scheme):
+    """``fluid.partial_repeat``: a repeated step (the fluid restored, a moving wall moved by a
+    little) sweeps again, in the predictor and the PPE assembly, only the rows the wall's
+    particles reach; the other rows keep the last sweep's values. Sub-iterations as an
+    implicit coupling runs them, each window's wall guesses a micron apart and one a fifth of
+    a spacing (new pairs: the whole sweep again), give x, v and p bit for bit equal to sweeping
+    every row, with most repeats partial."""
+    from fluid.geometry import MOVING
+
+    def solver(partial):
+        cfg = FluidConfig(dx=0.02, dt=2e-3, expected_speed=1.0, pressure_scheme=scheme,
+                          partial_repeat=partial, ppe=PPEConfig(reuse_repeat=True))
+        sb = SceneBuilder(0.02)
+        sb.fluid_block((0, 0), (0.2, 0.3))
+        sb.tank(0.6, 0.4, cfg.wall_layers)
+        sb.box((0.2, 0.0), (0.26, 0.3), "gate", kind=MOVING, faces=["x-"])
+        return SPHSolver(cfg, sb.build())
+
+    runs = []
+    for partial in (True, False):
+        s = solver(partial)
+        x0 = s.boundary_positions("gate")
+        repeats = 0
+        for w in range(30):
+            st = s.save_state()
+            big = {12: 0.004, 20: 8e-4}.get(w, 3e-6)     # past the skin; pairs made or lost
+            for k, du in enumerate((0.0, 1e-6, 2e-6, big)):
+                if k:
+                    s.load_state(st, repeat=True)
+                    repeats += 1
+                u = 2e-5 * w + du
+                s.set_boundary_motion("gate", x0 + [u, 0.0],
+                                      np.tile([u / ((w + 1) * 2e-3), 0.0], (len(x0), 1)))
+                s.step()
+        runs.append((s.x.copy(), s.v.copy(), s.p.copy(), s.partial_repeats, repeats))
+    (xa, va, pa, na, reps), (xb, vb, pb, nb, _) = runs
+    assert np.array_equal(xa, xb) and np.array_equal(va, vb) and np.array_equal(pa, pb)
+    assert nb == 0 and 0.7 * reps <= na < reps     # the large moves and reorder steps: all rows
+
+
+def test_repeat_rows_are_the_rows_the_changes_reach():
+    """``sph.repeat_rows`` on a chain of particles 0-1-2-...-7 (each the neighbour of the
+    next): particle 2's velocity changed and row 6's pairs changed (it lost one), so D1 = {1,
+    2, 3} + {6} and D2 = D1 + {0, 4, 5, 7}."""
+    from fluid import sph
+    n = 8
+    start = np.zeros(n + 1, np.int64)
+    nbr = []
+    for i in range(n):
+        row = [j for j in (i - 1, i + 1) if 0 <= j < n]
+        nbr += row
+        start[i + 1] = start[i] + len(row)
+    nbr = np.array(nbr, np.int32)
+    x = np.arange(2.0 * n).reshape(n, 2)
+    v, p, wet = np.zeros((n, 2)), np.zeros(n), np.zeros(n)
+    kind = np.zeros(n, np.int8)
+    v0 = v.copy()
+    v0[2, 1] = 1.0
+    mark, rows = np.empty(n, np.int8), np.empty(n, np.int64)
+    n1, n2 = sph.repeat_rows(x, v, p, kind, wet, x.copy(), v0, p.copy(), kind.copy(),
+                             wet.copy(), np.array([6], np.int64), start, nbr, mark, rows)
+    assert rows[:n1].tolist() == [1, 2, 3, 6]
+    assert sorted(rows[:n2].tolist()) == [0, 1, 2, 3, 4, 5, 6, 7]
+    assert mark.tolist() == [3, 2, 1, 2, 3, 3, 2, 3]
+
+
 def test_escaped_particles_are_removed_and_counted():
     cfg = FluidConfig(dx=0.02, dt=2e-3, expected_speed=2.0)
     sb = SceneBuilder(0.02)

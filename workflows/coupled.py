@@ -652,6 +652,7 @@ def run_fluid_side(wf: Workflow, sections: dict, setup: SceneSetup, out: RunOutp
         "ppe_solves": solver.ppe_solves,
         "ppe_iterations_per_solve": solver.ppe_iterations / max(solver.ppe_solves, 1),
         "ppe_reuses": solver.ppe_reuses,
+        "partial_repeats": solver.partial_repeats,
         "neighbour_searches": solver.neighbour_builds["searches"],
         "neighbour_reuses": solver.neighbour_builds["reuses"],
         "peak_force": peak_force, "peak_force_x": peak_fx,
