@@ -351,9 +351,14 @@ class SPHSolver:
         # step, the only place that reads them; p already holds the saved wall pressures
 
     # --- the step -------------------------------------------------------------------------------
-    def _update_wall_pressure(self):
+    def _update_wall_pressure(self, wet_only=False):
+        """Adami's wall pressure (``sph.wall_pressure``) and the wet sums; ``wet_only``: the
+        wet sums alone (a projection step, which zeroes p before its predictor)."""
         if not hasattr(self, "_wet") or self._wet.shape[0] != self.x.shape[0]:
             self._wet = np.zeros(self.x.shape[0])
+        if wet_only:
+            sph.wall_wet(self.kind, self.start, self.nbr, self.W, self._wet)
+            return
         sph.wall_pressure(self.x, self.p, self.kind, self.v, self.v_prev, self.dt, self.start,
                           self.nbr, self.W, self.g, self.cfg.rho0, self.p, self._wet)
 
@@ -395,7 +400,7 @@ class SPHSolver:
         self._refresh_neighbours()
         self._choose_dt(dt)
         dt = self.dt
-        self._update_wall_pressure()
+        self._update_wall_pressure(wet_only=cfg.pressure_scheme != "incremental")
         n = self.x.shape[0]
         t1 = time.perf_counter()
         tm["neighbours"] += t1 - t0

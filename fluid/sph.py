@@ -182,6 +182,19 @@ def surface_correction(kind, surface, gradC, p, g, rho0, dx, zero, pc):
 
 
 @pjit
+def wall_wet(kind, start, nbr, W, out_wet):
+    """``wall_pressure``'s ``out_wet`` = sum_f W_wf alone (the same sums, bit for bit)."""
+    for i in prange(kind.shape[0]):
+        if kind[i] == 0:
+            continue
+        den = 0.0
+        for k in range(start[i], start[i + 1]):
+            if kind[nbr[k]] == 0:
+                den += W[k]
+        out_wet[i] = den
+
+
+@pjit
 def eddy_viscosity(x, v, kind, start, nbr, F, V, cs_dx2, out):
     """Smagorinsky's sub-particle-scale eddy viscosity (Gotoh, Shao & Memita 2004; Dalrymple
     & Rogers 2006) at each fluid particle::
