@@ -338,8 +338,8 @@ def _refilter(x, h, a, kind, slab, ccount, start, nbr, W, F, mark, dirty):
     """Rows ``_filter`` would change when only the particles marked moved: those of the moved
     particles and of their candidates (candidacy is symmetric), filtered again in place.
     Returns (the number of those rows, listed in ``dirty``, whether each keeps its neighbours'
-    indices: only W and F changed); -1, with nothing written, when one of them gains or loses
-    a pair (the CSR layout changes: filter them all)."""
+    indices: only W and F changed); (-1, False), with nothing written, when one of them gains
+    or loses a pair (the CSR layout changes: filter them all)."""
     n = x.shape[0]
     nd = 0
     for i in range(n):
@@ -384,6 +384,7 @@ def _filter(x, h, kernel_kind, alpha_value, out, n):
     ``out["builds"]``)."""
     ccount = out["ccount"]
     last = out.get("x_filt")
+    out["changed"], out["same_pattern"] = None, False     # (narrowed below)
     if (last is not None and last.shape == x.shape
             and out.get("filt_key") == (h, kernel_kind, alpha_value)):
         mark = out["mark"]

@@ -130,7 +130,7 @@ class SPHSolver:
         self._ppe_hints = {}  # step n -> (dt, p' by particle id) of the last steps solved
         self._repeated = False
         self._rep = None          # a repeated step's last sweep (_keep_sweep)
-        self.partial_repeats = 0  # repeated steps that swept some rows only
+        self.partial_repeats = 0  # repeated steps whose PPE assembly swept some rows only
         self.n_surface = 0
         self._check_dt_limits(cfg.expected_speed)
         self._refresh_neighbours()
@@ -418,6 +418,8 @@ class SPHSolver:
         if not incremental:
             self.p[:] = 0.0  # projection: the PPE solves for the whole p_{n+1}
         part = self._repeat_rows(dt)        # None: sweep every row
+        if self._rep is not None:
+            self._rep["key"] = None  # the work arrays change now (_keep_sweep: valid again)
         nu_t = self._work("nu_t", (n,))
         if cfg.turbulence == "sps":
             sph.eddy_viscosity(self.x, self.v, self.kind, self.start, self.nbr, self.F, self.V,
@@ -442,19 +444,30 @@ class SPHSolver:
         row_of = self._work("row_of", (n,), np.int64)
         threshold = cfg.surface_threshold * self.dim
         last = self._rep
-        if part is not None and not (self._pairs["same_pattern"] and sph.same_classes(
-                part["d1"], self.kind, divr, threshold, self._wet, last["surface0"], last["wet"])):
-            part = None     # a row changed sides, or a pair changed: assemble afresh
+        if part is not None and not (
+                self._pairs["same_pattern"] and last["dicc"]
+                and not (last["pinned"] and part["fluid_changed"])
+                and sph.same_classes(part["d1"], self.kind, divr, threshold, self._wet,
+                                     last["kind"], last["surface0"], last["wet"])):
+            # assemble afresh: a row changed sides or a pair changed; or the last solve was
+            # PETSc's, which may keep or scale the arrays; or a fluid particle changed where a
+            # pocket was anchored (its highest particle is pinned: the anchor reads x)
+            part = None
         div = self._work("div", (n,))
         form = {"corrected": 0, "difference": 1, "printed": 2}[cfg.divergence]
         scale = self._work("scale", (n,))
+        div_args = (self.x, vstar, self.kind, row_of, self.start, self.nbr, self.F, L, self.V,
+                    form, div)
+        fill_args = (self.x, self.p, self.kind, row_of, self.start, self.nbr, self.F, self.V,
+                     cfg.rho0, dt, div, rho / self.lattice_density, cfg.density_relaxation,
+                     cfg.laplacian == "normalised")
         if part is None:
             surface, nrow = sph.classify(self.kind, divr, threshold, self._wet, row_of)
             surface0 = surface.copy() if self._repeated else None
             nrow = sph.anchor_clusters(self.x, self.kind, self.g, self.start, self.nbr, surface,
                                        row_of)
-            sph.divergence(self.x, vstar, self.kind, row_of, self.start, self.nbr, self.F, L,
-                           self.V, form, div)
+            pinned = surface0 is not None and not np.array_equal(surface, surface0)
+            sph.divergence(*div_args)
             counts = np.empty(nrow, np.int64)
             sph.ppe_count(self.kind, row_of, self.start, self.nbr, counts)
             indptr = np.zeros(nrow + 1, PETSc.IntType)
@@ -463,27 +476,21 @@ class SPHSolver:
             indices = np.empty(nnz, PETSc.IntType)
             data = np.empty(nnz)
             b = np.empty(nrow)
-            sph.ppe_fill(self.x, self.p, self.kind, row_of, self.start, self.nbr, self.F, self.V,
-                         cfg.rho0, dt, div, rho / self.lattice_density, cfg.density_relaxation,
-                         cfg.laplacian == "normalised", indptr, indices, data, b, scale)
+            sph.ppe_fill(*fill_args, indptr, indices, data, b, scale)
         else:
-            # the classes, the clusters' anchors and A's pattern are the last sweep's; the rows
-            # that the moved particles reach are filled again in place
-            surface, nrow, surface0 = last["surface"], last["nrow"], last["surface0"]
+            # the classes, the clusters' anchors and the matrix's pattern are the last sweep's;
+            # the rows that the changed particles reach are filled again in place
+            surface, nrow = last["surface"], last["nrow"]
+            surface0, pinned = last["surface0"], last["pinned"]
             indptr, indices, data, b = last["ppe"]
-            d2 = part["d2"]
-            sph2d.divergence_rows(d2, self.x, vstar, self.kind, row_of, self.start, self.nbr,
-                                  self.F, L, self.V, form, div)
-            sph2d.ppe_fill_rows(d2, self.x, self.p, self.kind, row_of, self.start, self.nbr,
-                                self.F, self.V, cfg.rho0, dt, div, rho / self.lattice_density,
-                                cfg.density_relaxation, cfg.laplacian == "normalised", indptr,
-                                indices, data, b, scale)
+            sph2d.divergence_rows(part["d2"], *div_args)
+            sph2d.ppe_fill_rows(part["d2"], *fill_args, indptr, indices, data, b, scale)
             self.partial_repeats += 1
         self.n_surface = int(surface.sum())
         self.surface = surface
         self.div = div
         if self._repeated:
-            self._keep_sweep(dt, surface, surface0, nrow, (indptr, indices, data, b),
+            self._keep_sweep(dt, surface, surface0, pinned, nrow, (indptr, indices, data, b),
                              None if part is None else part["d1"])
         t3 = time.perf_counter()
         tm["ppe_assembly"] += t3 - t2
@@ -501,6 +508,8 @@ class SPHSolver:
             else:
                 sol = np.ascontiguousarray(self.pc[rows])
             kind = self._pc_for(nrow)
+            if self._rep is not None:    # only deflated-icc leaves A and b as they were given
+                self._rep["dicc"] = kind == "deflated-icc"
             why = ""
             if kind == "deflated-icc":
                 self._pc_kind = kind
@@ -530,6 +539,8 @@ class SPHSolver:
                            f"Jacobi")
                 self.ppe_iterations += its
                 sol[:] = 0.0
+                if self._rep is not None:
+                    self._rep["dicc"] = False
                 reason, its, resid = self._petsc_solve("jacobi", indptr, indices, data, b, sol,
                                                       keep=False)
                 tried += f"; then pc=jacobi: KSP reason {reason} after {its} iterations " \
@@ -590,10 +601,11 @@ class SPHSolver:
         self._ppe_hints[self.step_count] = (dt, by_id)
 
     # --- repeated steps: sweeping only the rows a moved wall reaches ---------------------------
-    def _keep_sweep(self, dt, surface, surface0, nrow, ppe, rows=None):
+    def _keep_sweep(self, dt, surface, surface0, pinned, nrow, ppe, rows=None):
         """Remember this step's sweep for a repeat of it (``_repeat_rows``): its inputs (x, v,
-        p, kind, wet; ``rows``: only these differ from the last sweep's), its classes and PPE
-        arrays (its per-row outputs stay in the work arrays until the next step)."""
+        p, kind, wet; ``rows``: only these differ from the last sweep's), its classes (before
+        and after the clusters' anchors; ``pinned``: an anchor was set) and PPE arrays (its
+        per-row outputs stay in the work arrays until the next step)."""
         c = self._rep
         if c is None or c["x"].shape != self.x.shape:
             c = self._rep = {k: getattr(self, k).copy() for k in ("x", "v", "p", "kind")}
@@ -607,14 +619,17 @@ class SPHSolver:
                 np.copyto(c[k], getattr(self, k))
             np.copyto(c["wet"], self._wet)
         c.update(key=(self.step_count, dt), builds=self._pairs["builds"], surface=surface,
-                 surface0=surface0, nrow=nrow, ppe=ppe)
+                 surface0=surface0, pinned=pinned, nrow=nrow, ppe=ppe, dicc=False)
 
     def _repeat_rows(self, dt):
         """A step repeated right after its last sweep, whose neighbour build changed a few
         rows only (the wall moved): the rows to sweep again, ``{"d1": predictor rows, "d2":
-        divergence and PPE rows}`` (``sph.repeat_rows``); None: sweep every row. Rows outside
-        them read inputs that are bit for bit the last sweep's, so they would get the same
-        values. Measured on the elastic gate: ~10 % of the rows."""
+        divergence and PPE rows, "fluid_changed": a fluid particle's inputs changed where the
+        last sweep anchored a pocket}`` (``sph.repeat_rows``); None: sweep every row. Rows
+        outside them read inputs equal to the last sweep's, so they would get the same values.
+        Measured on the elastic gate: 176 and 279 of 3,431 rows. Never with several fluid
+        steps a coupling window (the cache holds the last step's sweep) or without a
+        neighbour skin (``fluid.neighbour_skin = 0``: every build searches)."""
         c = self._rep
         cfg = self.cfg
         changed = self._pairs.get("changed")
@@ -631,7 +646,8 @@ class SPHSolver:
                                  mark, rows)
         if n2 > n // 2:
             return None         # as cheap to sweep them all
-        return {"d1": rows[:n1], "d2": rows[:n2]}
+        fluid_changed = c["pinned"] and bool(np.any((mark == 1) & (self.kind == FLUID)))
+        return {"d1": rows[:n1], "d2": rows[:n2], "fluid_changed": fluid_changed}
 
     def _check_health(self):
         vmax, arg = sph.max_speed(self.v, self.kind)

@@ -102,8 +102,8 @@ def repeat_rows(x, v, p, kind, wet, x0, v0, p0, kind0, wet0, changed, start, nbr
         A  = {i: x_i, v_i, p_i, kind_i or wet_i differs (bit for bit)}
         D1 = A + N(A) + changed      the predictor's rows (row i reads its pairs and their
                                      x, v, p): u*, div r, L, rho, grad C
-        D2 = D1 + N(D1)              the divergence's and the PPE's rows (row i reads u*_j,
-                                     and rho_i, div u*_i, grad C at its Dirichlet neighbours)
+        D2 = D1 + N(D1)              the divergence's and the PPE's rows (row i reads L_i,
+                                     u*_i, rho_i and its pairs' u*_j, x_j, p_j, kind_j)
 
     N: the neighbours in the present pairs (symmetric; a row whose pairs changed is in
     ``changed``). Writes ``rows[:n1]`` = D1, ``rows[n1:n2]`` = D2 - D1, each ascending, and
@@ -142,11 +142,13 @@ def repeat_rows(x, v, p, kind, wet, x0, v0, p0, kind0, wet0, changed, start, nbr
 
 
 @njit
-def same_classes(rows, kind, divr, threshold_divr, wet, surface0, wet0):
+def same_classes(rows, kind, divr, threshold_divr, wet, kind0, surface0, wet0):
     """Whether ``classify`` puts each of ``rows`` where it did in the step's last sweep
-    (``surface0``: its free-surface flags, ``wet0``: its wet sums)."""
+    (``kind0``: its kinds, ``surface0``: its free-surface flags, ``wet0``: its wet sums)."""
     for q in range(rows.shape[0]):
         i = rows[q]
+        if kind[i] != kind0[i]:
+            return False
         if kind[i] == 0:
             if (divr[i] < threshold_divr) != surface0[i]:
                 return False

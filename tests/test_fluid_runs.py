@@ -214,11 +214,27 @@ def test_a_repeated_step_sweeping_only_the_rows_a_moved_wall_reaches_is_bit_iden
         for w in range(30):
             st = s.save_state()
             big = {12: 0.004, 20: 8e-4}.get(w, 3e-6)     # past the skin; pairs made or lost
-            for k, du in enumerate((0.0, 1e-6, 2e-6, big)):
+            # (du, velocity factor): the wall's place and speed, then its speed alone
+            for k, (du, f) in enumerate(((0.0, 1.0), (1e-6, 1.0), (2e-6, 1.0), (2e-6, 1.01),
+                                         (big, 1.0))):
                 if k:
                     s.load_state(st, repeat=True)
                     repeats += 1
                 u = 2e-5 * w + du
+                s.set_boundary_motion("gate", x0 + [u, 0.0],
+                                      np.tile([f * u / ((w + 1) * 2e-3), 0.0], (len(x0), 1)))
+                s.step()
+            if w in (7, 25):
+                # a repeat from a state whose fluid differs a little: one particle's velocity,
+                # or its pressure alone (which the incremental predictor reads)
+                a = {k: v.copy() for k, v in st.arrays.items()}
+                i = int(np.flatnonzero(a["kind"] == 0)[40])
+                if w == 7:
+                    a["v"][i, 1] += 1e-9
+                else:
+                    a["p"][i] = 1.001 * a["p"][i] + 1e-3
+                s.load_state(FluidState(a, st.t, st.step, st.dt, st.removed), repeat=True)
+                repeats += 1
                 s.set_boundary_motion("gate", x0 + [u, 0.0],
                                       np.tile([u / ((w + 1) * 2e-3), 0.0], (len(x0), 1)))
                 s.step()
@@ -226,6 +242,69 @@ def test_a_repeated_step_sweeping_only_the_rows_a_moved_wall_reaches_is_bit_iden
     (xa, va, pa, na, reps), (xb, vb, pb, nb, _) = runs
     assert np.array_equal(xa, xb) and np.array_equal(va, vb) and np.array_equal(pa, pb)
     assert nb == 0 and 0.7 * reps <= na < reps     # the large moves and reorder steps: all rows
+
+
+def test_a_repeat_that_moves_a_particle_of_an_anchored_pocket_assembles_afresh():
+    """Two fluid particles enclosed in a wall block form a pocket that no free surface pins:
+    the PPE anchors its highest particle. Repeats from states where one or the other is raised
+    by 1e-7 m (no pair, no class changes) move the anchor; with ``partial_repeat`` the kept
+    anchor must not survive them (found by review: p differed by 4.5e-7 before the fix)."""
+    from fluid.geometry import FLUID
+
+    def run(partial):
+        dx = 0.01
+        sb = SceneBuilder(dx)
+        sb.box((0.0, 0.0), (29 * dx, 29 * dx), "block")
+        sc = sb.build()
+        c0 = int(np.argmin(np.linalg.norm(sc["x"] - [14.5 * dx, 14.0 * dx], axis=1)))
+        row = np.flatnonzero(np.abs(sc["x"][:, 1] - sc["x"][c0, 1]) < 1e-12)
+        c1 = int(row[np.argsort(np.abs(sc["x"][row, 0] - sc["x"][c0, 0]))[1]])
+        sc["kind"][[c0, c1]] = FLUID
+        sc["tag"][[c0, c1]] = -1
+        s = SPHSolver(FluidConfig(dx=dx, dt=1e-3, partial_repeat=partial), sc)
+        s.step()
+        st = s.save_state()
+        s.step()
+        anchors = []
+        for k in range(1, 4):
+            a = {n: v.copy() for n, v in st.arrays.items()}
+            f = np.flatnonzero(a["kind"] == FLUID)
+            a["x"][f[k % 2], 1] += 1e-7
+            s.load_state(FluidState(a, st.t, st.step, st.dt, st.removed), repeat=True)
+            s.step()
+            anchors.append(np.flatnonzero(s.surface & (s.kind == FLUID)).tolist())
+        return s.p.copy(), s.v.copy(), anchors
+
+    pa, va, aa = run(True)
+    pb, vb, ab = run(False)
+    assert aa == ab and len({tuple(a) for a in ab}) == 2      # the anchor moved
+    assert np.array_equal(pa, pb) and np.array_equal(va, vb)
+
+
+def test_neighbour_refilter_reports_a_pair_exchange_that_keeps_the_counts():
+    """Two particles i, j (neighbours of each other) move 0.02 across the 2h = 1 boundary
+    between a and b: a's neighbour i becomes j and b's j becomes i, so every row keeps its
+    count. The partial re-filter must give the fresh search's rows, list all four as changed,
+    and report that their neighbours' indices changed (``same_pattern`` False); a move that
+    changes only W and F reports True."""
+    from fluid import neighbors
+    # a, b, i, j, and 16 particles far off (a partial re-filter takes at most 1/8 moved)
+    x = np.array([[0.0, 0.0], [2.0, 0.0], [0.99, 0.0], [1.01, 0.0]]
+                 + [[10.0 + 3 * k, 10.0] for k in range(16)])
+    ids = np.arange(len(x))
+    out = {}
+    neighbors.build(x, 0.5, 0, 1.0, out, skin=0.1, ids=ids)
+    y = x.copy()
+    y[2, 0], y[3, 0] = 1.01, 0.99
+    got = neighbors.build(y, 0.5, 0, 1.0, out, skin=0.1, ids=ids)
+    fresh = neighbors.build(y, 0.5, 0, 1.0)
+    assert all(np.array_equal(g, f) for g, f in zip(got, fresh))
+    assert out["searches"] == 1 and out.get("refilters") == 1
+    assert sorted(out["changed"].tolist()) == [0, 1, 2, 3] and out["same_pattern"] is False
+    z = y.copy()
+    z[2, 1] = 1e-3                     # i moves along: the same pairs, other W and F
+    neighbors.build(z, 0.5, 0, 1.0, out, skin=0.1, ids=ids)
+    assert out.get("refilters") == 2 and out["same_pattern"] is True
 
 
 def test_repeat_rows_are_the_rows_the_changes_reach():
