@@ -220,22 +220,27 @@ def _filter_count(x, h, slab, ccount, count):
 
 @njit(inline="always")
 def _pack_row(i, x, h, a, kind, slab, ccount, start, nbr, W, F):
-    """Row i of the CSR from its candidates within 2h (order kept), with W and F of each pair."""
+    """Row i of the CSR from its candidates within 2h (order kept), with W and F of each pair.
+    Returns whether the row's neighbour indices were these already (only W and F changed)."""
     dim = x.shape[1]
     r2max = 4.0 * h * h
     xi0 = x[i, 0]
     xi1 = x[i, 1] if dim > 1 else 0.0
     xi2 = x[i, 2] if dim > 2 else 0.0
     s = start[i]
+    same = True
     for k in range(ccount[i]):
         j = slab[i, k]
         r2 = _r2(xi0, xi1, xi2, x, j, dim)
         if r2 < r2max:
             w, f = w_and_f(kind, math.sqrt(r2), h, a)
+            if nbr[s] != j:
+                same = False
             nbr[s] = j
             W[s] = w
             F[s] = f
             s += 1
+    return same
 
 
 @pjit
@@ -314,25 +319,6 @@ def _moved(x, x_last, mark):
     return m
 
 
-@njit(inline="always")
-def _same_row(i, x, h, slab, ccount, start, nbr):
-    """Whether row i's candidates within 2h are the row's present neighbours (the same
-    indices in the same order; the counts are known to be equal)."""
-    dim = x.shape[1]
-    r2max = 4.0 * h * h
-    xi0 = x[i, 0]
-    xi1 = x[i, 1] if dim > 1 else 0.0
-    xi2 = x[i, 2] if dim > 2 else 0.0
-    s = start[i]
-    for k in range(ccount[i]):
-        j = slab[i, k]
-        if _r2(xi0, xi1, xi2, x, j, dim) < r2max:
-            if nbr[s] != j:
-                return False
-            s += 1
-    return True
-
-
 @njit
 def _refilter(x, h, a, kind, slab, ccount, start, nbr, W, F, mark, dirty):
     """Rows ``_filter`` would change when only the particles marked moved: those of the moved
@@ -359,9 +345,8 @@ def _refilter(x, h, a, kind, slab, ccount, start, nbr, W, F, mark, dirty):
             return -1, False
     same = True
     for q in range(nd):
-        if same and not _same_row(dirty[q], x, h, slab, ccount, start, nbr):
+        if not _pack_row(dirty[q], x, h, a, kind, slab, ccount, start, nbr, W, F):
             same = False
-        _pack_row(dirty[q], x, h, a, kind, slab, ccount, start, nbr, W, F)
     return nd, same
 
 
