@@ -365,11 +365,10 @@ def _filter(x, h, kernel_kind, alpha_value, out, n):
     What changed since the last filter is left in ``out`` for a caller that keeps per-row
     results (``fluid.solver``'s repeated steps): ``out["changed"]`` is None (any row may have
     changed) or the rows filtered again (empty: none), and ``out["same_pattern"]`` tells
-    whether those kept their neighbours' indices (``build`` counts its calls in
-    ``out["builds"]``)."""
+    whether those kept their neighbours' indices (``build``, the only caller, resets both
+    and counts its calls in ``out["builds"]``)."""
     ccount = out["ccount"]
     last = out.get("x_filt")
-    out["changed"], out["same_pattern"] = None, False     # (narrowed below)
     if (last is not None and last.shape == x.shape
             and out.get("filt_key") == (h, kernel_kind, alpha_value)):
         mark = out["mark"]

@@ -462,11 +462,11 @@ class SPHSolver:
                      cfg.rho0, dt, div, rho / self.lattice_density, cfg.density_relaxation,
                      cfg.laplacian == "normalised")
         if part is None:
-            surface, nrow = sph.classify(self.kind, divr, threshold, self._wet, row_of)
+            surface, nrow0 = sph.classify(self.kind, divr, threshold, self._wet, row_of)
             surface0 = surface.copy() if self._repeated else None
             nrow = sph.anchor_clusters(self.x, self.kind, self.g, self.start, self.nbr, surface,
                                        row_of)
-            pinned = surface0 is not None and not np.array_equal(surface, surface0)
+            pinned = nrow != nrow0      # an anchor turns one unknown into a Dirichlet row
             sph.divergence(*div_args)
             counts = np.empty(nrow, np.int64)
             sph.ppe_count(self.kind, row_of, self.start, self.nbr, counts)
