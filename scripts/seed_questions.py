@@ -8,8 +8,9 @@
    (``--fluid-method seed``) against this project's default, at the same dx: the sabo scene's
    5 cm gauge and plate force (1 cm particles, one-way, adaptive dt, to t = 2.3 s) and the
    Lobovsky dam break's wall sensors P1..P4 (dx = H/60 = 5 mm, to t = 1.3 s).
-2. ``density``: the sabo scene (default method) at dx = 10, 5 and 2.5 mm to t = 2.3 s: the peak
-   (of the 10 ms running mean) and the plateau of the gauge and the force, their noise, the cost.
+2. ``density``: the sabo scene (default method, h = 1.4 dx at every dx) at dx = 10, 5 and
+   2.5 mm to t = 2.3 s: the peak (of the 10 ms running mean) and the plateau of the gauge and the
+   force, their noise, the cost.
 3. ``coupling``: one-way against two-way implicit on the sabo plate over the seed's 20 s.
 
 Every run is a subprocess ``python -m workflows.sabo_dam|dam_break ...`` (one at a time) into
@@ -64,6 +65,9 @@ LOBOVSKY_REFERENCE = ROOT / "results" / "validate" / "pressure" / "lobovsky_H120
 NOISE_RATIO_TARGET = 5.0         # the default's noise at least 5x below the seed method's
 PLATEAU_TARGET = 0.05            # the default's plateau within 5 % of the converged value
 SABO_GAUGE = "gauge_5cm"
+# question 2 keeps h/dx fixed at every dx, at the kernel width that carries the sabo scene at
+# 5 mm (the default 1.3 diverges there: docs/decisions/0039-sabo-fine-dx-pressure-oscillation.md)
+DENSITY_H_FACTOR = 1.4
 SABO_METER = "plate"
 QUIET_COUPLED = ["--set", "output.progress=false", "--set", "output.snapshots=false",
                  "--set", "output.png=false"]
@@ -104,13 +108,17 @@ def plan(quick: bool, finest_t_end: float | None) -> dict:
     dxs = [0.01, 0.005] if quick else [0.01, 0.005, 0.0025]
     runs = {}
 
-    def sabo(method, dx, t_end, coupling="one-way", q=()):
+    def sabo(method, dx, t_end, coupling="one-way", q=(), h_factor=None):
         name = f"sabo_{method}_{coupling}_dx{_mm(dx)}_t{t_end:g}"
         args = ["--fluid-method", method, "--dx", repr(dx), "--t-end", repr(t_end)]
+        label = f"sabo {method}, {coupling}, dx {_mm(dx)}, {t_end:g} s"
         if coupling != "one-way":
             args += ["--coupling", coupling]
-        r = runs.get(name) or Run(name, "sabo_dam", args,
-                                  label=f"sabo {method}, {coupling}, dx {_mm(dx)}, {t_end:g} s")
+        if h_factor is not None:
+            name += f"_h{h_factor:g}"
+            args += ["--set", f"fluid.h_factor={h_factor!r}"]
+            label += f", h = {h_factor:g} dx"
+        r = runs.get(name) or Run(name, "sabo_dam", args, label=label)
         r.questions = tuple(sorted(set(r.questions) | set(q)))
         runs[name] = r
         return name
@@ -160,7 +168,7 @@ def plan(quick: bool, finest_t_end: float | None) -> dict:
         t = t_sabo
         if dx == min(dxs) and finest_t_end is not None:
             t = finest_t_end
-        dens.append(sabo("default", dx, t, q=("density",)))
+        dens.append(sabo("default", dx, t, q=("density",), h_factor=DENSITY_H_FACTOR))
     cpl = {c: sabo("default", 0.01, t_cpl, coupling=c, q=("coupling",))
            for c in ("one-way", "implicit")}
     return dict(runs=runs, osc=osc, lob=lob, lob_n=lob_n, dens=dens, cpl=cpl, diag=diag, diag_d=diag_d,
@@ -808,7 +816,7 @@ def _page_oscillation(ctx) -> list[str]:
 def _page_density(ctx) -> list[str]:
     """Question 2: the density table and figure."""
     P, runs, rel, figs, dens = ctx.P, ctx.runs, ctx.rel, ctx.figs, ctx.dens
-    L = _section_head("## 2. Denser particles (sabo scene, default method, one-way)",
+    L = _section_head(f"## 2. Denser particles (sabo scene, default method, h = {DENSITY_H_FACTOR:g} dx, one-way)",
                       [f"`{n}`: {_status(runs[n])}" for n in P["dens"]])
     if dens:
         L += ["| dx | particles at t = 0 (fluid) | steps | wall time [s] | ms/step | load avg | "
