@@ -512,35 +512,57 @@ class DeflatedICC:
         the last solve's factor and coarse space precondition it when its pattern is the same
         (``reused`` tells whether they did); only the values of A and b are read then.
         ``keep``: remember this solve's pattern for such a repeat (a copy of A's pattern)."""
-        n = b.shape[0]
         self.reused = False
+        self.singular = False
+        self.nan = False
+        self.reason = ""
         last = self._setup
         if (reuse and last is not None and np.array_equal(last["indptr"], indptr)
                 and np.array_equal(last["indices"], indices)):
             self.reused = True
-            self.singular = False
-            self.nan = False
-            self.reason = ""
             self.k = last["pre"].k
             return self._finish(*self._cg(indptr, indices, data, b, sol, last["pre"], True))
         self._setup = None
-        if self._w.shape[0] < n:
-            self._w = np.zeros(n)
-        self.singular = False
-        self.nan = False
-        self.reason = ""
-        self.k = 0
-        self.pivots_fixed = 0
-        dim = x.shape[1]
+        pre, failed = self._precondition(indptr, indices, data, b, x, row_of, H)
+        if failed is not None:
+            return failed
+        its, rn = self._cg(indptr, indices, data, b, sol, pre, False)
+        if its >= 0 and keep:   # for a repeat of this step (pre's buffers are left as they are)
+            self._setup = {"indptr": indptr.copy(), "indices": indices.copy(), "pre": pre}
+        return self._finish(its, rn)
+
+    def _aggregates(self, x, row_of, n, H):
+        """(k, agg): the coarse space's aggregates of size H, coarsened until at most
+        ``max_aggregates``; k = 0 without deflation."""
         agg = self._buf("agg", n, np.int64)
         k = 0
-        bw = 0
         if H > 0 and n:
             k = aggregate(x, row_of, n, H, agg)
             while k > self.max_aggregates:      # a bounded coarse solve: coarsen
-                H *= (k / self.max_aggregates) ** (1.0 / dim)
+                H *= (k / self.max_aggregates) ** (1.0 / x.shape[1])
                 k = aggregate(x, row_of, n, H, agg)
-        width = 3 ** dim                    # H >= the support radius: 3 cells per axis
+        return k, agg
+
+    def _chunks(self, name, parts, n):
+        """The starts of ``parts`` equal row ranges of n rows (kept while they fit)."""
+        nb = max(1, min(parts, n))
+        a = getattr(self, name)
+        if a.shape[0] != nb + 1 or a[-1] != n:
+            a = np.array([c * n // nb for c in range(nb + 1)], np.int64)
+            setattr(self, name, a)
+        return a
+
+    def _precondition(self, indptr, indices, data, b, x, row_of, H):
+        """A fresh set-up: the aggregates, diag(A) and A Z, the blocks' IC(0) factor and the
+        coarse matrix's Cholesky factor. Returns ``(pre, None)``, or ``(None, result)`` with
+        the failed solve's result where A or b holds NaN or A is singular."""
+        n = b.shape[0]
+        if self._w.shape[0] < n:
+            self._w = np.zeros(n)
+        self.k = 0
+        self.pivots_fixed = 0
+        k, agg = self._aggregates(x, row_of, n, H)
+        width = 3 ** x.shape[1]             # H >= the support radius: 3 cells per axis
         AZa = self._buf("AZa", n * width, np.int64).reshape(n, width)
         AZv = self._buf("AZv", n * width).reshape(n, width)
         dg = self._buf("dg", n)
@@ -554,16 +576,13 @@ class DeflatedICC:
         if bad:
             self.nan = True
             self.reason = "NaN or inf in the matrix or the right side"
-            return 0, np.nan, False
+            return None, (0, np.nan, False)
         if n and not np.all(dg > 0):
             self.singular = True
             self.reason = (f"singular: {int((dg <= 0).sum())} row(s) with a diagonal entry <= 0 "
                            f"(no neighbours)")
-            return 0, np.nan, False
-        nb = max(1, min(self.blocks, n))
-        if self._bstart.shape[0] != nb + 1 or self._bstart[-1] != n:
-            self._bstart = np.array([blk * n // nb for blk in range(nb + 1)], np.int64)
-        bstart = self._bstart
+            return None, (0, np.nan, False)
+        bstart = self._chunks("_bstart", self.blocks, n)
         Lptr = self._buf("Lptr", n + 1, np.int64)
         ic0_pattern(indptr, indices, data, self.theta, bstart, isd, Lptr)
         Lidx = self._buf("Lidx", Lptr[n], np.int32)
@@ -576,6 +595,7 @@ class DeflatedICC:
         AZptr = self._buf("AZptr", n + 1, np.int64)
         AZidx = self._buf("AZidx", n * width, np.int64)
         AZval = self._buf("AZval", n * width)
+        bw = 0
         if k:
             bw = coarse_compact(dg, agg, AZa, AZv, AZptr, AZidx, AZval, C, D)
             j = cholesky(C, D, bw)
@@ -584,18 +604,12 @@ class DeflatedICC:
                 self.reason = (f"singular: aggregate {j} of {k} has z^T A z ~ 0, a cluster of "
                                f"rows that no free surface pins")
                 self.k = k
-                return 0, np.inf, False
+                return None, (0, np.inf, False)
         self.k = k
-        nc = max(1, min(CHUNKS, n))
-        if self._cstart.shape[0] != nc + 1 or self._cstart[-1] != n:
-            self._cstart = np.array([c * n // nc for c in range(nc + 1)], np.int64)
+        cstart = self._chunks("_cstart", CHUNKS, n)
         # the preconditioner: what dpcg needs besides A, b and the guess
-        pre = Preconditioner(agg, k, C, AZptr, AZidx, AZval, bw if k else 0, bstart,
-                             self._cstart, Lptr, Lidx, Lval, Ldiag)
-        its, rn = self._cg(indptr, indices, data, b, sol, pre, False)
-        if its >= 0 and keep:   # for a repeat of this step (pre's buffers are left as they are)
-            self._setup = {"indptr": indptr.copy(), "indices": indices.copy(), "pre": pre}
-        return self._finish(its, rn)
+        return Preconditioner(agg, k, C, AZptr, AZidx, AZval, bw, bstart, cstart, Lptr, Lidx,
+                              Lval, Ldiag), None
 
     def _cg(self, indptr, indices, data, b, sol, pre, stale):
         """``dpcg`` with the preconditioner ``pre`` and this object's scratch arrays."""

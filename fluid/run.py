@@ -48,56 +48,99 @@ def io_error(e: OSError) -> str:
     return f"writing the outputs failed: {e.strerror or e}{where}; the run stopped there"
 
 
+class _Timer:
+    """A loop's wall time, with its first step (the JIT warm-up) timed apart."""
+
+    def __init__(self, solver):
+        self.t0 = time.perf_counter()
+        self.steps0 = solver.step_count
+        self.first_step = None
+        self.timings0 = None
+        self.t_loop = None
+
+    def stepped(self, solver, t_step0: float) -> None:
+        """Called after each step begun at ``t_step0`` (perf_counter)."""
+        if self.first_step is None:
+            self.first_step = time.perf_counter() - t_step0
+            self.timings0 = dict(solver.timings)
+            self.t_loop = time.perf_counter()
+
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.t0
+
+    def summary(self, solver, wall: float) -> dict:
+        """The timing keys of the summary: steps after the first one only."""
+        timed_steps = max(solver.step_count - self.steps0 - 1, 0)
+        loop_wall = (time.perf_counter() - self.t_loop) if self.t_loop else 0.0
+        phases = {}
+        if self.timings0 is not None and timed_steps:
+            phases = {k: 1e3 * (solver.timings[k] - self.timings0[k]) / timed_steps for k in PHASES}
+        return dict(wall_time_s=wall, first_step_s=self.first_step,
+                    ms_per_step=(1e3 * loop_wall / timed_steps) if timed_steps else None,
+                    phases_ms_per_step=phases,
+                    particle_steps_per_s=((solver.n_particles * timed_steps / loop_wall)
+                                          if loop_wall else None))
+
+
+class _Schedule:
+    """When a loop samples the series, writes a snapshot and a checkpoint."""
+
+    def __init__(self, solver, outputs, sample_every, snapshot_dt, checkpoint_every,
+                 on_checkpoint, resume):
+        self.solver, self.outputs = solver, outputs
+        self.sample_every, self.snapshot_dt = sample_every, snapshot_dt
+        self.on_checkpoint = on_checkpoint
+        self.every = checkpoint_every if on_checkpoint is not None else 0.0
+        self.next_ck = ((np.floor(solver.t / self.every + 1e-9) + 1) * self.every
+                        if self.every > 0 else np.inf)
+        self.next_snap = solver.t if resume is None else resume["next_snap"]
+        if resume is None and outputs is not None:      # a restart has its first sample
+            outputs.sample()
+            if snapshot_dt:
+                outputs.snapshot()
+                self.next_snap = solver.t + snapshot_dt
+
+    def after_step(self, k: int) -> None:
+        """The outputs and the checkpoint due after the loop's ``k``-th step."""
+        solver, outputs, every = self.solver, self.outputs, self.every
+        if outputs is not None:
+            if k % self.sample_every == 0:
+                outputs.sample()
+            if self.snapshot_dt and solver.t >= self.next_snap - 1e-9:
+                outputs.snapshot()
+                self.next_snap += self.snapshot_dt
+        if solver.t >= self.next_ck - 1e-9 * every:
+            self.on_checkpoint(solver, {"next_snap": self.next_snap})
+            while self.next_ck <= solver.t + 1e-9 * every:
+                self.next_ck += every
+
+
 def run(solver, outputs=None, t_end=1.0, max_steps=None, sample_every=1, snapshot_dt=None,
         progress=True, on_step=None, label="fluid", checkpoint_every=0.0, on_checkpoint=None,
         resume=None):
     """``checkpoint_every`` (s of flow, 0: none): ``on_checkpoint(solver, {"next_snap": ...})``
     is called then; ``resume``: a restart's {"next_snap": ...} (the solver restored, the
     outputs appending): no first sample or snapshot, the snapshots' schedule kept."""
-    t_wall0 = time.perf_counter()
+    timer = _Timer(solver)
     bar = Progress(t_end, label, enabled=progress)
-    status = "completed"
-    error = None
-    first_step = None
-    steps0 = solver.step_count
-    timings0 = None
-    t_loop = None
-    next_snap = solver.t
+    status, error = "completed", None
     last_good = None
-    if resume is not None:
-        next_snap = resume["next_snap"]
-    elif outputs is not None:
-        outputs.sample()
-        if snapshot_dt:
-            outputs.snapshot()
-            next_snap = solver.t + snapshot_dt
-    every = checkpoint_every if on_checkpoint is not None else 0.0
-    next_ck = (np.floor(solver.t / every + 1e-9) + 1) * every if every > 0 else np.inf
+    schedule = _Schedule(solver, outputs, sample_every, snapshot_dt, checkpoint_every,
+                         on_checkpoint, resume)
     try:
-        while solver.t < t_end - 1e-12 and (max_steps is None or solver.step_count - steps0 < max_steps):
+        while solver.t < t_end - 1e-12 and (max_steps is None
+                                             or solver.step_count - timer.steps0 < max_steps):
             last_good = (solver.t, solver.x.copy(), solver.v.copy(), solver.p.copy(), solver.kind.copy())
             ts = time.perf_counter()
             solver.step()
-            if first_step is None:
-                first_step = time.perf_counter() - ts
-                timings0 = dict(solver.timings)
-                t_loop = time.perf_counter()
-            k = solver.step_count - steps0
-            if outputs is not None:
-                if k % sample_every == 0:
-                    outputs.sample()
-                if snapshot_dt and solver.t >= next_snap - 1e-9:
-                    outputs.snapshot()
-                    next_snap += snapshot_dt
-            if solver.t >= next_ck - 1e-9 * every:
-                on_checkpoint(solver, {"next_snap": next_snap})
-                while next_ck <= solver.t + 1e-9 * every:
-                    next_ck += every
+            timer.stepped(solver, ts)
+            k = solver.step_count - timer.steps0
+            schedule.after_step(k)
             if on_step is not None:
                 on_step(solver)
             if progress and (k % 20 == 0):
-                el = time.perf_counter() - t_wall0
-                bar.update(solver.t, f"{k / max(el, 1e-9):.0f} steps/s, ppe {solver.last_ppe_iterations} it")
+                rate = k / max(timer.elapsed(), 1e-9)
+                bar.update(solver.t, f"{rate:.0f} steps/s, ppe {solver.last_ppe_iterations} it")
     except FluidDivergence as e:
         status, error = "diverged", str(e)
     except KeyboardInterrupt as e:
@@ -106,15 +149,15 @@ def run(solver, outputs=None, t_end=1.0, max_steps=None, sample_every=1, snapsho
         status, error = "io-error", io_error(e)
     finally:
         bar.close()
-    wall = time.perf_counter() - t_wall0
-    steps = solver.step_count - steps0
-    timed_steps = max(steps - 1, 0)
-    loop_wall = (time.perf_counter() - t_loop) if t_loop else 0.0
-    phases = {}
-    if timings0 is not None and timed_steps:
-        phases = {k: 1e3 * (solver.timings[k] - timings0[k]) / timed_steps for k in PHASES}
+    wall = timer.elapsed()
+    times = timer.summary(solver, wall)
     if outputs is not None:
         status, error = close_outputs(solver, outputs, status, error, last_good, snapshot_dt)
+    return run_summary(solver, status, error, times)
+
+
+def run_summary(solver, status, error, times: dict) -> dict:
+    """The summary of a fluid run (``times`` from the loop's timer)."""
     return dict(
         status=status,
         error=error,
@@ -128,14 +171,14 @@ def run(solver, outputs=None, t_end=1.0, max_steps=None, sample_every=1, snapsho
         fluid_method=solver.cfg.method,
         wall_face_corrections=solver.wall_face_count,
         dt=solver.dt,
-        wall_time_s=wall,
-        first_step_s=first_step,
-        ms_per_step=(1e3 * loop_wall / timed_steps) if timed_steps else None,
-        phases_ms_per_step=phases,
+        wall_time_s=times["wall_time_s"],
+        first_step_s=times["first_step_s"],
+        ms_per_step=times["ms_per_step"],
+        phases_ms_per_step=times["phases_ms_per_step"],
         ppe_iterations_mean=(solver.ppe_iterations / solver.step_count) if solver.step_count else 0,
         neighbour_searches=solver.neighbour_builds["searches"],
         neighbour_reuses=solver.neighbour_builds["reuses"],
-        particle_steps_per_s=(solver.n_particles * timed_steps / loop_wall) if loop_wall else None,
+        particle_steps_per_s=times["particle_steps_per_s"],
         warnings=list(solver.warnings),
     )
 

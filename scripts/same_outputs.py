@@ -7,7 +7,7 @@ summaries compared less the keys that time the run.
 The base is checked out into a temporary git worktree (removed afterwards); both sides run with
 this checkout's ``.venv``. Prints each file that differs and exits 1 if any does, 0 if none.
 Runs: ``hydrostatic`` (dx 5 cm, 0.05 s), ``dam_break`` (seed size, 60 steps), ``cantilever``
-(static), ``elastic_gate`` (60 steps), ``sabo_dam`` one-way (40 steps) and implicit (20 steps).
+(static, and free for 20 steps), ``elastic_gate`` (60 steps), ``sabo_dam`` one-way (40 steps) and implicit (20 steps).
 """
 from __future__ import annotations
 
@@ -25,6 +25,7 @@ RUNS = {
     "dam_break": ["workflows.dam_break", "--preset", "seed-size", "--max-steps", "60",
                   "--no-progress"],
     "cantilever": ["workflows.cantilever", "--mode", "static"],
+    "cantilever_free": ["workflows.cantilever", "--mode", "free", "--max-steps", "20"],
     "gate": ["workflows.elastic_gate", "--max-steps", "60", "--set", "output.progress=false"],
     "sabo": ["workflows.sabo_dam", "--max-steps", "40", "--set", "output.progress=false"],
     "sabo_implicit": ["workflows.sabo_dam", "--max-steps", "20", "--coupling", "implicit",

@@ -190,39 +190,10 @@ def run(scfg, ccfg, out: RunOutput) -> dict:
                     "tip_deflection_rel_error": -tip_uy / ref["tip_deflection_ref"] - 1.0,
                     "tip_deflection_timoshenko_rel_error": -tip_uy / ref["tip_deflection_timoshenko"] - 1.0,
                     "dofs": s.ndofs, "dt": s.dt, "scheme": scfg.scheme})
-    steps, step_time = 0, 0.0
-    first_f = None
+    steps, step_time, first_f = 0, 0.0, None
     if ccfg.mode == "free":
-        # release: remove the load, a_0 = M^-1 (0 - K u_0)
-        s.set_traction(None)
-        s.equilibrate()
-        t_end = ccfg.t_end or ccfg.periods * ref["period_ref_s"]
-        nsteps = int(math.ceil(t_end / s.dt - 1e-9))
-        if ccfg.max_steps:
-            nsteps = min(nsteps, ccfg.max_steps)
-        E0 = e0["strain"]
-        tot0 = s.energies()["total"]
-        drift = 0.0
-        for k in range(nsteps):
-            t1 = time.perf_counter()
-            s.advance()
-            step_time += time.perf_counter() - t1
-            steps += 1
-            _, e = record()
-            drift = max(drift, abs(e["total"] - tot0) / E0)
-            if not math.isfinite(e["total"]):
-                warnings.append(f"diverged at step {steps}")
-                break
-            if (ccfg.xdmf_every and steps % ccfg.xdmf_every == 0) or k == nsteps - 1:
-                s.write_xdmf(xdmf)
-        if root:
-            w = wts.array()
-            T = period_from_crossings(w[:, 0], w[:, 2])
-            first_f = 1.0 / T if T else None
-            if first_f is None:
-                warnings.append("fewer than 3 zero crossings of the tip displacement: no frequency")
-        first_f = comm.bcast(first_f, root=0)
-        summary.update({"energy_drift_rel": drift, "t_end": s.t, "periods_run": s.t / ref["period_ref_s"]})
+        steps, step_time, first_f = _free_vibration(s, ccfg, ref, e0, record, xdmf, wts, summary,
+                                                    warnings)
     s.finalize()
     summary.update({
         "first_frequency_hz": first_f,
@@ -235,6 +206,44 @@ def run(scfg, ccfg, out: RunOutput) -> dict:
         out.close()
         _plots(out, scfg, ccfg, s, summary)
     return summary
+
+
+def _free_vibration(s, ccfg, ref, e0, record, xdmf, wts, summary, warnings):
+    """Release the loaded beam (a_0 = M^-1 (0 - K u_0)) and let it vibrate; record each step.
+    Returns (steps, seconds in the steps, first frequency [Hz] or None); ``summary`` gains the
+    energy drift, the end time and the periods run."""
+    from mpi4py import MPI
+    comm = MPI.COMM_WORLD
+    s.set_traction(None)
+    s.equilibrate()
+    t_end = ccfg.t_end or ccfg.periods * ref["period_ref_s"]
+    nsteps = int(math.ceil(t_end / s.dt - 1e-9))
+    if ccfg.max_steps:
+        nsteps = min(nsteps, ccfg.max_steps)
+    E0 = e0["strain"]
+    tot0 = s.energies()["total"]
+    drift, steps, step_time, first_f = 0.0, 0, 0.0, None
+    for k in range(nsteps):
+        t1 = time.perf_counter()
+        s.advance()
+        step_time += time.perf_counter() - t1
+        steps += 1
+        _, e = record()
+        drift = max(drift, abs(e["total"] - tot0) / E0)
+        if not math.isfinite(e["total"]):
+            warnings.append(f"diverged at step {steps}")
+            break
+        if (ccfg.xdmf_every and steps % ccfg.xdmf_every == 0) or k == nsteps - 1:
+            s.write_xdmf(xdmf)
+    if comm.rank == 0:
+        w = wts.array()
+        T = period_from_crossings(w[:, 0], w[:, 2])
+        first_f = 1.0 / T if T else None
+        if first_f is None:
+            warnings.append("fewer than 3 zero crossings of the tip displacement: no frequency")
+    first_f = comm.bcast(first_f, root=0)
+    summary.update({"energy_drift_rel": drift, "t_end": s.t, "periods_run": s.t / ref["period_ref_s"]})
+    return steps, step_time, first_f
 
 
 def _convergence(scfg, ccfg, out, summary, warnings, wall0) -> dict:
