@@ -131,10 +131,45 @@ def snapshot_png(path, solver, title="", vmax=None, extra=None):
     plt.close(fig)
 
 
+PLOT_BINS = 2000   # the most min/max pairs a plotted line keeps (the picture is ~700 px wide)
+
+
+def envelope(t, y, bins: int = PLOT_BINS):
+    """A long series thinned for drawing: in each of ``bins`` runs of consecutive samples its
+    smallest and largest finite value, in time order, so that every peak and trough is drawn;
+    a run with no finite value gives one NaN (the line breaks there, as on the dry stretches
+    of a gauge). A series of at most 2 ``bins`` samples is returned as it is. matplotlib's
+    renderer holds memory in proportion to the samples drawn, so a long run's pictures would
+    cost memory in proportion to its length (docs/decisions/0040-long-run-memory.md); the
+    thinned line looks the same at the picture's width."""
+    t, y = np.asarray(t, float), np.asarray(y, float)
+    n = t.shape[0]
+    if n <= 2 * bins:
+        return t, y
+    edges = np.linspace(0, n, bins + 1).astype(np.int64)
+    keep = []
+    for a, b in zip(edges[:-1], edges[1:]):
+        seg = y[a:b]
+        ok = np.isfinite(seg)
+        if not ok.any():
+            keep.append(-(a + 1))           # a NaN at this run's first sample
+            continue
+        i = a + int(np.argmin(np.where(ok, seg, np.inf)))
+        j = a + int(np.argmax(np.where(ok, seg, -np.inf)))
+        keep.extend((i, j) if i <= j else (j, i))
+    idx = np.array(keep, np.int64)
+    nan = idx < 0
+    idx = np.where(nan, -idx - 1, idx)
+    yo = y[idx].copy()
+    yo[nan] = np.nan
+    return t[idx], yo
+
+
 def plot_series(path, ts, columns, ylabel, title="", mean_window=None):
     """The columns of a time series against t; with ``mean_window`` (s) each is drawn light,
     with its centred running mean over that window on top (what a gauge or meter with a
-    finite response reads; ``fluid.signals.running_mean``)."""
+    finite response reads; ``fluid.signals.running_mean``). Long series are drawn thinned
+    (:func:`envelope`); the mean is taken over every sample first."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -146,11 +181,12 @@ def plot_series(path, ts, columns, ylabel, title="", mean_window=None):
     for i, c in enumerate(columns):
         k = ts.columns.index(c)
         if mean_window:
-            ax.plot(a[:, 0], a[:, k], color=f"C{i}", lw=0.6, alpha=0.35)
-            ax.plot(a[:, 0], running_mean(a[:, 0], a[:, k], mean_window, centred=True),
-                    color=f"C{i}", lw=1.4, label=f"{c} ({1e3 * mean_window:g} ms mean)")
+            ax.plot(*envelope(a[:, 0], a[:, k]), color=f"C{i}", lw=0.6, alpha=0.35)
+            m = running_mean(a[:, 0], a[:, k], mean_window, centred=True)
+            ax.plot(*envelope(a[:, 0], m), color=f"C{i}", lw=1.4,
+                    label=f"{c} ({1e3 * mean_window:g} ms mean)")
         else:
-            ax.plot(a[:, 0], a[:, k], label=c, lw=1)
+            ax.plot(*envelope(a[:, 0], a[:, k]), label=c, lw=1)
     ax.set_xlabel("t [s]")
     ax.set_ylabel(ylabel)
     ax.set_title(title)

@@ -6,7 +6,10 @@ the same run uninterrupted.
         [--out results/validate/soak]
 
 Writes ``summary.json`` into ``--out``: ``status``, ``rss_peak_mb``, ``rss_growth`` (the peak
-RSS after the first simulated second over the RSS at that second, minus 1), ``restart_t``
+RSS after the first simulated second over the RSS at that second, minus 1),
+``rss_growth_time_loop`` (the same over the samples taken while the run advances, before its
+series reach ``t_end``), ``rss_loop_end_mb`` (the last of those) and ``rss_end_of_run_mb``
+(the peak while the run writes its pictures and summary after the loop), ``restart_t``
 (the checkpoint's time), ``same_answers`` (whether the restarted run's series equal the
 uninterrupted run's byte for byte) and ``same_detail``; ``rss.csv`` holds the samples.
 """
@@ -28,6 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from workflows import checkpoint  # noqa: E402
 
 SERIES = ("probes.csv", "force.csv", "plate_tip.csv", "coupling.csv")
+LOOP_END_TOL = 1e-3    # s of flow: a sample this close to t_end is taken after the time loop
 
 
 def rss_mb(pid: int) -> float | None:
@@ -121,6 +125,10 @@ def main(argv=None) -> int:
         w.writerows(samples)
     after = [r for _, t, r in samples if t >= 1.0]
     at1 = after[0] if after else None
+    # the time loop: the samples before the series reach t_end; after them the run writes its
+    # pictures and summary (a cost of its own, the same for a short run as a long one)
+    loop = [r for _, t, r in samples if 1.0 <= t < a.t_end - LOOP_END_TOL]
+    end = [r for _, t, r in samples if t >= a.t_end - LOOP_END_TOL]
     s_whole = json.loads((whole / "summary.json").read_text()) if (whole / "summary.json").is_file() else {}
     s_cut = json.loads((cut / "summary.json").read_text()) if (cut / "summary.json").is_file() else {}
     res = {"status": "completed" if rc == 0 and rc_restart == 0 and all(same.values()) else "failed",
@@ -129,6 +137,9 @@ def main(argv=None) -> int:
            "checkpoints_kept": [p.name for p in ck],
            "rss_peak_mb": max((r for _, _, r in samples), default=None),
            "rss_at_1s_mb": at1, "rss_growth": (max(after) / at1 - 1.0) if at1 else None,
+           "rss_growth_time_loop": (max(loop) / at1 - 1.0) if at1 and loop else None,
+           "rss_loop_end_mb": loop[-1] if loop else None,
+           "rss_end_of_run_mb": max(end) if end else None,
            "same_answers": all(same.values()),
            "same_detail": ", ".join(f"{n} {'equal' if v else 'DIFFERENT'}" for n, v in same.items()),
            "wall_time_s": s_whole.get("wall_time_s"), "t_end": a.t_end}
