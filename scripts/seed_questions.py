@@ -8,7 +8,7 @@
    (``--fluid-method seed``) against this project's default, at the same dx: the sabo scene's
    5 cm gauge and plate force (1 cm particles, one-way, adaptive dt, to t = 2.3 s) and the
    Lobovsky dam break's wall sensors P1..P4 (dx = H/60 = 5 mm, to t = 1.3 s).
-2. ``density``: the sabo scene (default method, h = 1.4 dx at every dx) at dx = 10, 5 and
+2. ``density``: the sabo scene (default method, h = 1.6 dx at every dx) at dx = 10, 5 and
    2.5 mm to t = 2.3 s: the peak (of the 10 ms running mean) and the plateau of the gauge and the
    force, their noise, the cost.
 3. ``coupling``: one-way against two-way implicit on the sabo plate over the seed's 20 s.
@@ -65,9 +65,10 @@ LOBOVSKY_REFERENCE = ROOT / "results" / "validate" / "pressure" / "lobovsky_H120
 NOISE_RATIO_TARGET = 5.0         # the default's noise at least 5x below the seed method's
 PLATEAU_TARGET = 0.05            # the default's plateau within 5 % of the converged value
 SABO_GAUGE = "gauge_5cm"
-# question 2 keeps h/dx fixed at every dx, at the kernel width that carries the sabo scene at
-# 5 mm (the default 1.3 diverges there: docs/decisions/0039-sabo-fine-dx-pressure-oscillation.md)
-DENSITY_H_FACTOR = 1.4
+# question 2 keeps h/dx fixed at every dx, at a kernel width whose measured period-2 gain
+# carries the sabo scene down to 2.5 mm (1.3, the default, diverges at 5 mm, 1.4 at 2.5 mm:
+# docs/decisions/0039-sabo-fine-dx-pressure-oscillation.md, scripts/ppe_mode_gain.py)
+DENSITY_H_FACTOR = 1.6
 SABO_METER = "plate"
 QUIET_COUPLED = ["--set", "output.progress=false", "--set", "output.snapshots=false",
                  "--set", "output.png=false"]
