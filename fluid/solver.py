@@ -51,6 +51,11 @@ def lattice_moment(kernel, h_over_dx, dim, which="moment"):
     return float(-(F * X[:, 0] ** 2).sum())
 
 
+def _round_up(x: float) -> str:
+    """x rounded up to one decimal, as text (a setting to suggest)."""
+    return f"{math.ceil(10.0 * x - 1e-9) / 10.0:g}"
+
+
 def _round_down(x: float) -> str:
     """x rounded down to two significant digits, as text (a step that keeps within a limit)."""
     e = math.floor(math.log10(x)) - 1
@@ -818,7 +823,8 @@ class SPHSolver:
         return (f"; the fluid's mean pressure alternated step by step over the last "
                 f"{len(series)} steps, growing {growth:.2f}x every two: a period-2 mode of "
                 f"the pressure correction (docs/decisions/0039-sabo-fine-dx-pressure-oscillation"
-                f".md); a wider kernel damped it in the sabo scene: --set fluid.h_factor=1.4")
+                f".md); a wider kernel damps it: --set fluid.h_factor="
+                f"{_round_up(self.h / self.dx + 0.2)}")
 
     # --- measuring -------------------------------------------------------------------------------
     def pressure_at(self, points) -> np.ndarray:

@@ -20,19 +20,21 @@ def test_period_two_growth_finds_a_growing_alternation_only():
     assert period_two_growth(sabo) == pytest.approx((1517305 + 586454) / (583329 + 514011))
 
 
-def _block():
+def _block(h_factor=1.3):
     sb = SceneBuilder(0.02)
     sb.fluid_block((0, 0), (0.2, 0.2))
-    return SPHSolver(FluidConfig(dx=0.02, expected_speed=1.0), sb.build(),
+    return SPHSolver(FluidConfig(dx=0.02, expected_speed=1.0, h_factor=h_factor), sb.build(),
                      domain=((-1, -1), (1, 1)))
 
 
-def test_divergence_message_names_the_period_two_mode():
-    s = _block()
+@pytest.mark.parametrize("h_factor, wider", [(1.3, "1.5"), (1.4, "1.6")])
+def test_divergence_message_names_the_period_two_mode(h_factor, wider):
+    s = _block(h_factor)
     s.step()
     s._mean_p = {k: 7e3 + 1e3 * (-1.2) ** k for k in range(8)}
     s.v[np.argmax(s.kind == FLUID)] = (100.0, 0.0)      # far past 20x the expected 1 m/s
-    with pytest.raises(FluidDivergence, match=r"alternated step by step.*fluid.h_factor=1.4"):
+    with pytest.raises(FluidDivergence,
+                       match=rf"alternated step by step.*fluid.h_factor={wider}$"):
         s._check_health()
 
 
