@@ -404,7 +404,8 @@ def q_density(P: dict) -> tuple[list, dict | None]:
         win = P["sabo_window"]          # a shorter run (--finest-t-end) has no plateau
         g = measures(ser["tp"], ser["gauge"], win)
         f = measures(ser["tf"], ser["force"], win)
-        rows.append(dict(run=name, dx=s["dx"], status=s["status"], t_reached=t_end, t_asked=t_nom,
+        rows.append(dict(run=name, dx=s["dx"], h_factor=DENSITY_H_FACTOR, status=s["status"],
+                         t_reached=t_end, t_asked=t_nom,
                          window=_win_text(win), particles=initial_particles(s)[0],
                          fluid_particles=initial_particles(s)[1], steps=s["steps"],
                          wall_time_s=s["wall_time_s"], ms_per_step=s.get("ms_per_step"),

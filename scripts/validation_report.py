@@ -131,9 +131,11 @@ def summary_rows(R: Path) -> list[list[str]]:
                         "[stability](docs/validation.md#stability-matrix)"])
     s = summary(R / "soak")
     if s:
+        loop = s.get("rss_growth_time_loop")
         out.append([f"soak: the sabo scene two-way to {num(s.get('t_end'), '{:g}')} s, restarted midway: "
-                    "RSS growth after 1 s · same answers",
-                    f"{pct(s.get('rss_growth'))} · {'yes' if s.get('same_answers') else 'no'}",
+                    "RSS growth after 1 s, time loop · with the end-of-run pictures · same answers",
+                    f"{pct(loop) if loop is not None else 'not measured'} · {pct(s.get('rss_growth'))} · "
+                    f"{'yes' if s.get('same_answers') else 'no'}",
                     "[soak](docs/validation.md#soak-run)"])
     return out
 
@@ -167,13 +169,7 @@ def seed_rows(R: Path) -> list[list[str]]:
                     f"the default diverges with the seed's {', '.join(dead) or 'none'}"
                     + (f"; noisiest: {worst['variant'].split('but ')[-1]} ({num(worst['P1_noise_ratio'], '{:.1f}')}x the P1 noise)"
                        if worst else "")])
-    den = rows(R / "seed" / "density.csv")
-    done = [r for r in den if r["status"] == "completed"]
-    out.append(["2. denser particles (sabo, dx = 1 cm, 5 mm, 2.5 mm to 2.3 s)",
-                ", ".join(f"dx = {num(1e3 * float(r['dx']), '{:g}')} mm: gauge plateau "
-                          f"{num(float(r['gauge_plateau']) / 1e3, '{:.2f}')} kPa, force plateau "
-                          f"{num(float(r['force_plateau']) / 1e3, '{:.3f}')} kN/m" for r in done)
-                + (f"; {3 - len(done)} of the 3 resolutions not run" if len(done) < 3 else "")])
+    out.append(density_row(rows(R / "seed" / "density.csv")))
     cp = rows(R / "seed" / "coupling.csv")
     out.append(["3. the coupling the plate needs (one-way against implicit, 20 s)",
                 "; ".join(f"{r['coupling']}"
@@ -184,6 +180,33 @@ def seed_rows(R: Path) -> list[list[str]]:
                           f"{num(r['iterations_mean'], '{:.2f}')} sub-iterations a window"
                           for r in cp) if cp else "not run"])
     return out
+
+
+def density_row(den: list[dict]) -> list[str]:
+    """The README's row of the seed's question 2 from density.csv (one row per dx)."""
+    head = "2. denser particles (sabo, dx = 1 cm, 5 mm, 2.5 mm)"
+    done = [r for r in den if r["status"] == "completed"]
+    if not done:
+        return [head, "not run"]
+    h = done[0].get("h_factor")
+    dxs = ", ".join(f"{num(1e3 * float(r['dx']), '{:g}')}" for r in done)
+
+    def series(key, scale, fmt):
+        return " / ".join("-" if r.get(key) in ("", None) else num(float(r[key]) * scale, fmt)
+                          for r in done)
+    said = (f"dx = {dxs} mm" + (f" (h = {h} dx)" if h not in ("", None) else "") + ": "
+            f"gauge peak (10 ms) {series('gauge_peak_avg', 1e-3, '{:.1f}')} kPa, plateau "
+            f"{series('gauge_plateau', 1e-3, '{:.2f}')} kPa; force peak "
+            f"{series('force_peak_avg', 1e-3, '{:.2f}')} kN/m, plateau "
+            f"{series('force_plateau', 1e-3, '{:.3f}')} kN/m; wall time "
+            f"{series('wall_time_s', 1.0, '{:.0f}')} s")
+    short = [r for r in done if r.get("gauge_plateau") in ("", None)]
+    if short:
+        said += "; " + ", ".join(f"{num(1e3 * float(r['dx']), '{:g}')} mm run to "
+                                 f"{num(r['t_reached'], '{:.2g}')} s (no plateau)" for r in short)
+    if len(done) < 3:
+        said += f"; {3 - len(done)} of the 3 resolutions not run"
+    return [head, said]
 
 
 def gate_codes_parts(R: Path) -> list[str]:
@@ -328,7 +351,11 @@ def other_sections(R: Path) -> str:
     parts += [f"`scripts/soak.py --t-end {num(s.get('t_end'), '{:g}')}`: the sabo scene, two-way implicit, "
               f"to {num(s.get('t_end'), '{:g}')} s (the seed's scene runs 20 s), restarted once from "
               f"a checkpoint at {num(s.get('restart_t'), '{:g}')} s: {s.get('status')}; peak RSS "
-              f"{num(s.get('rss_peak_mb'), '{:.0f}')} MB, growth after the first second {pct(s.get('rss_growth'))}; "
+              f"{num(s.get('rss_peak_mb'), '{:.0f}')} MB; resident memory after the first second "
+              f"({num(s.get('rss_at_1s_mb'), '{:.0f}')} MB) grown by {pct(s.get('rss_growth_time_loop'))} "
+              f"while the run advances (to {num(s.get('rss_loop_end_mb'), '{:.0f}')} MB) and by "
+              f"{pct(s.get('rss_growth'))} at the peak, while it writes its pictures and summary "
+              f"({num(s.get('rss_end_of_run_mb'), '{:.0f}')} MB); "
               f"the restarted run's series equal the uninterrupted run's: {s.get('same_answers')} "
               f"({s.get('same_detail', '')})." if s else "not run"]
     return "\n".join(parts)
