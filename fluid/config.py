@@ -151,6 +151,10 @@ class FluidConfig:
     # impenetrable wall faces (fluid.sph.wall_faces): a fluid particle that would end a step
     # behind a wetted face is put back on it and loses its velocity into the wall; false: off
     wall_faces: bool = True
+    # the PPE accounts for the divergence that the symmetric gradient's uniform part leaves
+    # (fluid.sph.uniform_terms: its matrix less the symmetric part of that term); needs
+    # divergence = "difference"; false: the compact Laplacian alone
+    ppe_uniform_term: bool = False
     reorder_every: int = 20
     # Verlet skin of the neighbour search, a fraction of dx (fluid.neighbors): a build reuses
     # the last search while no particle has moved more than skin/2; bit-identical results.
@@ -198,6 +202,10 @@ class FluidConfig:
             raise ConfigError(f"fluid.surface_threshold = {self.surface_threshold}: must be in (0, 1)")
         if not (0 <= self.density_relaxation <= 1):
             raise ConfigError(f"fluid.density_relaxation = {self.density_relaxation}: must be in [0, 1]")
+        if self.ppe_uniform_term and self.divergence != "difference":
+            raise ConfigError(f"fluid.ppe_uniform_term = true needs fluid.divergence = "
+                              f"\"difference\" (the form its term is built for), not "
+                              f"{self.divergence!r}")
         if self.shifting_coeff < 0:
             raise ConfigError(f"fluid.shifting_coeff = {self.shifting_coeff}: must be >= 0")
         if not (0 <= self.wall_gap < 1):

@@ -566,7 +566,7 @@ class SPHSolver:
         fill_args = dict(particles=self.particles, row_of=row_of, pairs=self.pairs, V=self.V,
                          rho0=cfg.rho0, dt=dt, div=div, rho=w.rho / self.lattice_density,
                          alpha=cfg.density_relaxation, normalise=cfg.laplacian == "normalised",
-                         scale=scale)
+                         scale=scale, uniform=self._uniform_terms(w))
         if part is None:
             surface, nrow0 = sph.classify(self.kind, w.divr, threshold, self._wet, row_of)
             surface0 = surface.copy() if self._repeated else None
@@ -600,6 +600,18 @@ class SPHSolver:
             self._keep_sweep(dt, surface, surface0, pinned, nrow, (indptr, indices, data, b),
                              None if part is None else part["d1"])
         w.surface, w.nrow, w.ppe = surface, nrow, (indptr, indices, data, b)
+
+    def _uniform_terms(self, w: SimpleNamespace):
+        """(u, S) of ``sph.uniform_terms`` for this step's PPE, or None
+        (``fluid.ppe_uniform_term`` off)."""
+        if not self.cfg.ppe_uniform_term:
+            return None
+        uni = self._work("uniform_u", (w.n, self.dim))
+        S = self._work("uniform_S", (w.n,))
+        sph.uniform_terms(particles=self.particles, pairs=self.pairs, L=w.L, V=self.V,
+                          gscale=self.gscale, correct=self.cfg.gradient == "corrected",
+                          normalise=self.cfg.laplacian == "normalised", out_uni=uni, out_S=S)
+        return uni, S
 
     def _solve_ppe(self, dt: float, w: SimpleNamespace) -> None:
         """Phase 4: p' into ``w.pc`` (the free-surface rows' correction first, then the PPE's
@@ -823,8 +835,11 @@ class SPHSolver:
         return (f"; the fluid's mean pressure alternated step by step over the last "
                 f"{len(series)} steps, growing {growth:.2f}x every two: a period-2 mode of "
                 f"the pressure correction (docs/decisions/0039-sabo-fine-dx-pressure-oscillation"
-                f".md); a wider kernel damps it: --set fluid.h_factor="
-                f"{_round_up(self.h / self.dx + 0.2)}")
+                f".md); " + ("a wider kernel damps it: --set fluid.h_factor="
+                             f"{_round_up(self.h / self.dx + 0.2)}" if self.cfg.ppe_uniform_term else
+                             "the PPE's uniform term removes its cause: --set "
+                             "fluid.ppe_uniform_term=true (or a wider kernel: --set "
+                             f"fluid.h_factor={_round_up(self.h / self.dx + 0.2)})"))
 
     # --- measuring -------------------------------------------------------------------------------
     def pressure_at(self, points) -> np.ndarray:

@@ -127,13 +127,71 @@ def divergence(*, particles: Particles, vstar, row_of, pairs: Pairs, L, V, form,
 
 
 def ppe_fill(*, particles: Particles, row_of, pairs: Pairs, V, rho0, dt, div, rho, alpha,
-             normalise, system: PPESystem, scale, rows=None) -> None:
+             normalise, system: PPESystem, scale, uniform=None, rows=None) -> None:
     """The PPE rows into ``system`` and each row's scale S_i into ``scale`` (eqs. 6-7):
     ``sph2d.ppe_fill`` in 2-D, else ``ppe_fill_nd``. rho (n,) the kernel-sum density over the
-    lattice's [kg/m^3], alpha the density relaxation, normalise: the normalised Laplacian."""
+    lattice's [kg/m^3], alpha the density relaxation, normalise: the normalised Laplacian.
+    ``uniform``: ``(uni, S)`` from :func:`uniform_terms`: the matrix less the symmetric part
+    of the divergence that the gradient's uniform part leaves (``fluid.ppe_uniform_term``)."""
+    if uniform is None:
+        uni, S, with_uni = _NO_UNIFORM[particles.x.shape[1]], _NO_S, False
+    else:
+        (uni, S), with_uni = uniform, True
     args = (particles.x, particles.p, particles.kind, row_of, pairs.start, pairs.nbr, pairs.F, V,
-            rho0, dt, div, rho, alpha, normalise, *system, scale)
+            rho0, dt, div, rho, alpha, normalise, uni, S, with_uni, *system, scale)
     _sweep(ppe_fill_nd, sph2d.ppe_fill, sph2d.ppe_fill_rows, particles, rows, args)
+
+
+_NO_UNIFORM = {d: np.zeros((1, d)) for d in (1, 2, 3)}
+_NO_S = np.zeros(1)
+
+
+def uniform_terms(*, particles: Particles, pairs: Pairs, L, V, gscale, correct, normalise,
+                  out_uni, out_S) -> None:
+    r"""What the PPE needs to account for the symmetric gradient's uniform part.
+
+    The corrector's gradient sum_j V (p_i + p_j) F_ij x_ij is the difference form
+    sum_j V (p_j - p_i) F_ij x_ij plus p_i u_i, u_i = 2 sum_j V F_ij x_ij (scaled by gscale,
+    or by L_i where the gradient is corrected): a push on each fluid particle in proportion
+    to its own pressure, where its support is cut (the free surface) or disordered. The PPE's
+    compact Laplacian does not contain it, and the divergence it leaves,
+    (K p)_i = S_i sum_j V (p_j u_j - p_i u_i) . F_ij x_ij, feeds the next step: for the low
+    pressure modes of a deep reservoir the correction overshoots and a period-2 oscillation
+    grows (docs/decisions/0039-sabo-fine-dx-pressure-oscillation.md). With
+    ``fluid.ppe_uniform_term`` the PPE's matrix is A - (K + K^T)/2, symmetric, with the pattern
+    of A. Writes u into ``out_uni`` (n, dim) (0 at walls) and each particle's row scale S_i
+    (as ``ppe_fill`` computes it) into ``out_S`` (n,)."""
+    args = (particles.x, particles.kind, pairs.start, pairs.nbr, pairs.F, L, V, gscale, correct,
+            normalise, out_uni, out_S)
+    (sph2d.uniform_terms if particles.x.shape[1] == 2 else uniform_terms_nd)(*args)
+
+
+@pjit
+def uniform_terms_nd(x, kind, start, nbr, F, L, V, gscale, correct, normalise, uni, S):
+    """``uniform_terms`` for any dim."""
+    n, dim = x.shape
+    for i in prange(n):
+        q = np.zeros(dim)
+        lat = 0.0
+        for k in range(start[i], start[i + 1]):
+            j = nbr[k]
+            r2 = 0.0
+            for d in range(dim):
+                t = x[i, d] - x[j, d]
+                r2 += t * t
+                q[d] += V * 2.0 * F[k] * t
+            lat += -2.0 * V * F[k] * r2
+        S[i] = (lat / (2.0 * dim) if lat > 0.0 else 1.0) if normalise else 1.0
+        for d in range(dim):
+            uni[i, d] = 0.0
+        if kind[i] != FLUID:
+            continue
+        for d in range(dim):
+            if correct:
+                for e in range(dim):
+                    uni[i, d] += L[i, d, e] * q[e]
+            else:
+                uni[i, d] = q[d] * gscale
 
 
 def corrector(*, particles: Particles, vstar, pc, row_of, surface, pairs: Pairs, L, V, rho0, dt,
@@ -706,8 +764,9 @@ def ppe_count(kind, row_of, start, nbr, counts):
 
 @pjit
 def ppe_fill_nd(x, p, kind, row_of, start, nbr, F, V, rho0, dt, div, rho, alpha, normalise,
-             indptr, indices, data, b, scale):
-    """Rows of the SPD system A p' = b (module docstring)."""
+                uni, S, with_uni, indptr, indices, data, b, scale):
+    """Rows of the SPD system A p' = b (module docstring); ``with_uni``: A less the symmetric
+    part of K (``uniform_terms``)."""
     n, dim = x.shape
     for i in prange(n):
         r = row_of[i]
@@ -718,14 +777,21 @@ def ppe_fill_nd(x, p, kind, row_of, start, nbr, F, V, rho0, dt, div, rho, alpha,
         rhs_d = 0.0
         pos = indptr[r]
         diag_pos = -1
+        fi = kind[i] == FLUID
+        si = S[i] if with_uni else 1.0
+        sg = np.zeros(dim)
+        t = np.empty(dim)
         for k in range(start[i], start[i + 1]):
             j = nbr[k]
             r2 = 0.0
             for d in range(dim):
-                t = x[i, d] - x[j, d]
-                r2 += t * t
+                t[d] = x[i, d] - x[j, d]
+                r2 += t[d] * t[d]
             a = -2.0 * V * F[k]
             lat += a * r2
+            if with_uni:
+                for d in range(dim):
+                    sg[d] += V * F[k] * t[d]
             rj = row_of[j]
             if rj < 0 and kind[j] != FLUID:
                 continue  # dry wall: no fluid around it, it drops out (Neumann)
@@ -735,12 +801,36 @@ def ppe_fill_nd(x, p, kind, row_of, start, nbr, F, V, rho0, dt, div, rho, alpha,
                     diag_pos = pos
                     pos += 1
                 indices[pos] = rj
-                data[pos] = -a
+                if with_uni:
+                    kk = 0.0
+                    if kind[j] == FLUID:      # K_ij: row i's divergence of j's uniform part
+                        uj = 0.0
+                        for d in range(dim):
+                            uj += uni[j, d] * t[d]
+                        kk += si * V * F[k] * uj
+                    if fi:                    # K_ji: row j's divergence of i's
+                        ui = 0.0
+                        for d in range(dim):
+                            ui += uni[i, d] * t[d]
+                        kk -= S[j] * V * F[k] * ui
+                    data[pos] = -a - 0.5 * kk
+                else:
+                    data[pos] = -a
                 pos += 1
             else:
                 rhs_d += a * (-p[j])  # Dirichlet: p'_j = -p_j (p_{n+1} = 0 at the surface)
+                if with_uni:          # -K_ij p_j of a Dirichlet fluid neighbour
+                    uj = 0.0
+                    for d in range(dim):
+                        uj += uni[j, d] * t[d]
+                    rhs_d -= si * V * F[k] * uj * p[j]
         if diag_pos < 0:
             diag_pos = pos
+        if with_uni and fi:       # -K_ii = S_i u_i . sum_j V F_ij x_ij
+            ui = 0.0
+            for d in range(dim):
+                ui += uni[i, d] * sg[d]
+            diag += si * ui
         indices[diag_pos] = r
         data[diag_pos] = diag
         s = 1.0

@@ -172,7 +172,7 @@ def divergence_rows(rows, x, vstar, kind, row_of, start, nbr, F, L, V, form, out
 
 @njit(inline="always")
 def _ppe_fill_row(i, x, p, kind, row_of, start, nbr, F, V, rho0, dt, div, rho, alpha, normalise,
-                  indptr, indices, data, b, scale):
+                  uni, S, with_uni, indptr, indices, data, b, scale):
     """Row i of ``ppe_fill``."""
     r = row_of[i]
     if r < 0:
@@ -184,15 +184,24 @@ def _ppe_fill_row(i, x, p, kind, row_of, start, nbr, F, V, rho0, dt, div, rho, a
     diag_pos = -1
     xi0 = x[i, 0]
     xi1 = x[i, 1]
+    fi = kind[i] == FLUID
+    si = S[i] if with_uni else 1.0
+    ui0 = uni[i, 0] if with_uni and fi else 0.0
+    ui1 = uni[i, 1] if with_uni and fi else 0.0
+    sg0 = 0.0
+    sg1 = 0.0
     for k in range(start[i], start[i + 1]):
         j = nbr[k]
-        t = xi0 - x[j, 0]
+        t0 = xi0 - x[j, 0]
+        t1 = xi1 - x[j, 1]
         r2 = 0.0
-        r2 += t * t
-        t = xi1 - x[j, 1]
-        r2 += t * t
+        r2 += t0 * t0
+        r2 += t1 * t1
         a = -2.0 * V * F[k]
         lat += a * r2
+        if with_uni:
+            sg0 += V * F[k] * t0
+            sg1 += V * F[k] * t1
         rj = row_of[j]
         if rj < 0 and kind[j] != FLUID:
             continue
@@ -202,12 +211,20 @@ def _ppe_fill_row(i, x, p, kind, row_of, start, nbr, F, V, rho0, dt, div, rho, a
                 diag_pos = pos
                 pos += 1
             indices[pos] = rj
-            data[pos] = -a
+            if with_uni:
+                data[pos] = -a - 0.5 * _uniform_pair(i, j, k, t0, t1, kind, F, V, uni, S, si,
+                                                     ui0, ui1)
+            else:
+                data[pos] = -a
             pos += 1
         else:
             rhs_d += a * (-p[j])
+            if with_uni:      # -K_ij p_j of a Dirichlet fluid neighbour
+                rhs_d -= si * V * F[k] * (uni[j, 0] * t0 + uni[j, 1] * t1) * p[j]
     if diag_pos < 0:
         diag_pos = pos
+    if with_uni and fi:       # -K_ii = S_i u_i . sum_j V F_ij x_ij
+        diag += si * (ui0 * sg0 + ui1 * sg1)
     indices[diag_pos] = r
     data[diag_pos] = diag
     s = 1.0
@@ -220,23 +237,70 @@ def _ppe_fill_row(i, x, p, kind, row_of, start, nbr, F, V, rho0, dt, div, rho, a
     b[r] = -s * src + rhs_d
 
 
+@njit(inline="always")
+def _uniform_pair(i, j, k, t0, t1, kind, F, V, uni, S, si, ui0, ui1):
+    """K_ij + K_ji of ``fluid.sph.uniform_terms`` for the pair k = (i, j), x_ij = (t0, t1)."""
+    kk = 0.0
+    if kind[j] == FLUID:
+        kk += si * V * F[k] * (uni[j, 0] * t0 + uni[j, 1] * t1)
+    if kind[i] == FLUID:
+        kk -= S[j] * V * F[k] * (ui0 * t0 + ui1 * t1)
+    return kk
+
+
 @pjit
 def ppe_fill(x, p, kind, row_of, start, nbr, F, V, rho0, dt, div, rho, alpha, normalise,
-             indptr, indices, data, b, scale):
+             uni, S, with_uni, indptr, indices, data, b, scale):
     """``fluid.sph.ppe_fill`` in 2-D."""
     for i in prange(x.shape[0]):
         _ppe_fill_row(i, x, p, kind, row_of, start, nbr, F, V, rho0, dt, div, rho, alpha, normalise,
-                      indptr, indices, data, b, scale)
+                      uni, S, with_uni, indptr, indices, data, b, scale)
 
 
 @njit
 def ppe_fill_rows(rows, x, p, kind, row_of, start, nbr, F, V, rho0, dt, div, rho, alpha, normalise,
-                  indptr, indices, data, b, scale):
+                  uni, S, with_uni, indptr, indices, data, b, scale):
     """``ppe_fill`` on the rows ``rows`` alone (the same values, bit for bit; the
     other rows are left as they are; serial: a repeated step's few rows)."""
     for q in range(rows.shape[0]):
         _ppe_fill_row(rows[q], x, p, kind, row_of, start, nbr, F, V, rho0, dt, div, rho, alpha,
-                      normalise, indptr, indices, data, b, scale)
+                      normalise, uni, S, with_uni, indptr, indices, data, b, scale)
+
+
+@pjit
+def uniform_terms(x, kind, start, nbr, F, L, V, gscale, correct, normalise, uni, S):
+    """``fluid.sph.uniform_terms`` in 2-D."""
+    for i in prange(x.shape[0]):
+        q0 = 0.0
+        q1 = 0.0
+        lat = 0.0
+        xi0 = x[i, 0]
+        xi1 = x[i, 1]
+        for k in range(start[i], start[i + 1]):
+            j = nbr[k]
+            t0 = xi0 - x[j, 0]
+            t1 = xi1 - x[j, 1]
+            r2 = 0.0
+            r2 += t0 * t0
+            r2 += t1 * t1
+            lat += -2.0 * V * F[k] * r2
+            q0 += V * 2.0 * F[k] * t0
+            q1 += V * 2.0 * F[k] * t1
+        s = 1.0
+        if normalise:
+            s = lat / 4.0 if lat > 0.0 else 1.0
+        S[i] = s
+        if kind[i] != FLUID:
+            uni[i, 0] = 0.0
+            uni[i, 1] = 0.0
+            continue
+        if correct:
+            q0, q1 = _apply_L(L, i, q0, q1)
+        else:
+            q0 *= gscale
+            q1 *= gscale
+        uni[i, 0] = q0
+        uni[i, 1] = q1
 
 
 # Long by design: a fluid particle's three stages (the pressure gradient over its pairs, the

@@ -34,7 +34,8 @@ def test_divergence_message_names_the_period_two_mode(h_factor, wider):
     s._mean_p = {k: 7e3 + 1e3 * (-1.2) ** k for k in range(8)}
     s.v[np.argmax(s.kind == FLUID)] = (100.0, 0.0)      # far past 20x the expected 1 m/s
     with pytest.raises(FluidDivergence,
-                       match=rf"alternated step by step.*fluid.h_factor={wider}$"):
+                       match=rf"alternated step by step.*fluid.ppe_uniform_term=true.*"
+                             rf"fluid.h_factor={wider}\)$"):
         s._check_health()
 
 

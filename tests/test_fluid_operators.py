@@ -319,13 +319,24 @@ def test_2d_sweeps_equal_the_general_kernels_bit_for_bit(correct):
     indptr = np.zeros(nrow + 1, np.int64)
     np.cumsum(counts, out=indptr[1:])
     for normalise in (False, True):
-        outs = []
-        for fn in (sph2d.ppe_fill, sph.ppe_fill_nd):
-            ix, da = np.empty(indptr[-1], np.int64), np.empty(indptr[-1])
-            bb, sc = np.empty(nrow), np.empty(n)
-            fn(x, p, kind, row_of, st, nb, F, V, 1000.0, dt, d2, rho, 0.05, normalise, indptr, ix, da, bb, sc)
-            outs.append((ix, da, bb, sc[row_of >= 0]))
-        assert all(np.array_equal(u, w) for u, w in zip(*outs))
+        uterms = []
+        for fn in (sph2d.uniform_terms, sph.uniform_terms_nd):
+            un, S = np.zeros((n, 2)), np.zeros(n)
+            fn(x, kind, st, nb, F, L, V, s.gscale, correct, normalise, un, S)
+            uterms.append((un, S))
+        assert all(np.array_equal(u, w) for u, w in zip(*uterms))
+        for with_uni in (False, True):
+            un, S = uterms[0] if with_uni else (np.zeros((1, 2)), np.zeros(1))
+            outs = []
+            for fn in (sph2d.ppe_fill, sph.ppe_fill_nd):
+                ix, da = np.empty(indptr[-1], np.int64), np.empty(indptr[-1])
+                bb, sc = np.empty(nrow), np.empty(n)
+                fn(x, p, kind, row_of, st, nb, F, V, 1000.0, dt, d2, rho, 0.05, normalise, un, S,
+                   with_uni, indptr, ix, da, bb, sc)
+                outs.append((ix, da, bb, sc[row_of >= 0]))
+            assert all(np.array_equal(u, w) for u, w in zip(*outs))
+            if with_uni:     # the scale uniform_terms gives is the one the fill computes
+                assert np.array_equal(uterms[0][1][row_of >= 0], outs[0][3])
     assert (s._wet[kind != 0] == 0).any()
     pc = np.ascontiguousarray(100 * rng.normal(size=n))
     for shift, gap in [(0.5, 0.5), (0.0, 0.0)]:
