@@ -382,6 +382,16 @@ def _diag_row(base, variant, val, r: Run, refser) -> dict:
     return row
 
 
+def _peak_time(t, y) -> float | None:
+    """When the trailing 10 ms running mean of y peaks (dry samples left out)."""
+    t, y = np.asarray(t, float), np.asarray(y, float)
+    ok = np.isfinite(y)
+    if ok.sum() < 2:
+        return None
+    m = signals.running_mean(t[ok], y[ok], WINDOW)
+    return float(t[ok][int(np.nanargmax(m))])
+
+
 def _win_text(win) -> str:
     return f"[{win[0]:g}, {win[1]:g}] s"
 
@@ -411,17 +421,30 @@ def q_density(P: dict) -> tuple[list, dict | None]:
                          wall_time_s=s["wall_time_s"], ms_per_step=s.get("ms_per_step"),
                          load_avg=r.meta.get("load_avg_1min_at_start"),
                          gauge_first_wet=g["first_wet"], gauge_peak_raw=g["peak_raw"],
-                         gauge_peak_avg=g["peak_avg"], gauge_plateau=g["plateau"], gauge_noise=g["noise"],
+                         gauge_peak_avg=g["peak_avg"], gauge_peak_t=_peak_time(ser["tp"], ser["gauge"]),
+                         gauge_plateau=g["plateau"], gauge_noise=g["noise"],
                          force_peak_raw=f["peak_raw"], force_peak_avg=f["peak_avg"],
+                         force_peak_t=_peak_time(ser["tf"], ser["force"]),
                          force_plateau=f["plateau"], force_noise=f["noise"]))
     rows.sort(key=lambda r: -r["dx"])
     conv = None
     if rows:
+        # a run stopped on purpose (SIGTERM: too long for the machine's session) keeps the
+        # peaks it got past: where it ran 0.1 s beyond the completed runs' latest peak
+        done = [r for r in rows if r["status"] == "completed"]
+        t_peak = max((r[k] for r in done for k in ("gauge_peak_t", "force_peak_t")
+                      if r[k] is not None), default=None)
+        for r in rows:
+            r["peaks_count"] = r["status"] == "completed" or (
+                r["status"] == "terminated" and t_peak is not None
+                and r["t_reached"] >= t_peak + 0.1)
         # each measure against the finest run that has it (a shorter finest run has a peak but
         # no plateau: the plateaus are then against the next coarser)
         for k in ("gauge_peak_avg", "gauge_plateau", "gauge_noise", "force_peak_avg",
                   "force_plateau", "force_noise"):
-            have = [r for r in rows if r[k] is not None and r["status"] == "completed"]
+            ok = (lambda r: r["peaks_count"]) if k.endswith("peak_avg") else \
+                (lambda r: r["status"] == "completed")
+            have = [r for r in rows if r[k] is not None and ok(r)]
             fin = have[-1] if have else None
             for r in rows:
                 a = r[k]

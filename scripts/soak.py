@@ -3,7 +3,7 @@ memory sampled through the run, killed once midway and restarted from its checkp
 the same run uninterrupted.
 
     .venv/bin/python scripts/soak.py [--t-end 20] [--kill-at 10] [--parallel]
-        [--out results/validate/soak]
+        [--out results/validate/soak] [--rss-only]
 
 Writes ``summary.json`` into ``--out``: ``status``, ``rss_peak_mb``, ``rss_growth`` (the peak
 RSS after the first simulated second over the RSS at that second, minus 1),
@@ -74,6 +74,35 @@ def _watch(p, out: Path, kill_at: float | None, samples: list, poll_s: float) ->
     return p.returncode
 
 
+def rss_measures(samples, t_end: float) -> dict:
+    """The summary's ``rss_*`` keys from the samples (wall time, simulated time, RSS [MB])."""
+    after = [r for _, t, r in samples if t >= 1.0]
+    at1 = after[0] if after else None
+    # the time loop: the samples before the series reach t_end; after them the run writes its
+    # pictures and summary (a cost of its own, the same for a short run as a long one)
+    loop = [r for _, t, r in samples if 1.0 <= t < t_end - LOOP_END_TOL]
+    end = [r for _, t, r in samples if t >= t_end - LOOP_END_TOL]
+    return {"rss_peak_mb": max((r for _, _, r in samples), default=None),
+            "rss_at_1s_mb": at1, "rss_growth": (max(after) / at1 - 1.0) if at1 else None,
+            "rss_growth_time_loop": (max(loop) / at1 - 1.0) if at1 and loop else None,
+            "rss_loop_end_mb": loop[-1] if loop else None,
+            "rss_end_of_run_mb": max(end) if end else None}
+
+
+def remeasure(out: Path) -> int:
+    """``--rss-only``: the ``rss_*`` keys of ``out/summary.json`` again from ``out/rss.csv``
+    (a soak run's samples kept), nothing run."""
+    summ = json.loads((out / "summary.json").read_text())
+    with open(out / "rss.csv") as f:
+        rows = [r for r in csv.reader(ln for ln in f if not ln.startswith("#"))][1:]
+    samples = [(float(w), float(t), float(r)) for w, t, r in rows]
+    summ.update(rss_measures(samples, float(summ["t_end"])))
+    summ["rss_remeasured_from_samples"] = True
+    (out / "summary.json").write_text(json.dumps(summ, indent=2) + "\n")
+    print(json.dumps(summ, indent=2))
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--t-end", type=float, default=20.0)
@@ -83,7 +112,11 @@ def main(argv=None) -> int:
     ap.add_argument("--parallel", action="store_true",
                     help="run the uninterrupted run beside the killed-and-restarted one, one "
                          "Numba thread each (about half the wall time on two cores)")
+    ap.add_argument("--rss-only", action="store_true",
+                    help="recompute the summary's rss_* keys from --out's rss.csv; run nothing")
     a = ap.parse_args(argv)
+    if a.rss_only:
+        return remeasure(a.out)
     a.out.mkdir(parents=True, exist_ok=True)
     base = [sys.executable, "-m", "workflows.sabo_dam", "--coupling", "implicit", "--t-end", str(a.t_end),
             "--checkpoint-every", str(a.checkpoint_every), "--set", "output.progress=false",
@@ -123,23 +156,14 @@ def main(argv=None) -> int:
         w = csv.writer(f)
         w.writerow(["wall", "t", "rss_mb"])
         w.writerows(samples)
-    after = [r for _, t, r in samples if t >= 1.0]
-    at1 = after[0] if after else None
-    # the time loop: the samples before the series reach t_end; after them the run writes its
-    # pictures and summary (a cost of its own, the same for a short run as a long one)
-    loop = [r for _, t, r in samples if 1.0 <= t < a.t_end - LOOP_END_TOL]
-    end = [r for _, t, r in samples if t >= a.t_end - LOOP_END_TOL]
+    rss = rss_measures(samples, a.t_end)
     s_whole = json.loads((whole / "summary.json").read_text()) if (whole / "summary.json").is_file() else {}
     s_cut = json.loads((cut / "summary.json").read_text()) if (cut / "summary.json").is_file() else {}
     res = {"status": "completed" if rc == 0 and rc_restart == 0 and all(same.values()) else "failed",
            "uninterrupted_rc": rc, "killed_rc": rc_kill, "restart_rc": rc_restart,
            "restart_t": (s_cut.get("restarted_from") or {}).get("t"),
            "checkpoints_kept": [p.name for p in ck],
-           "rss_peak_mb": max((r for _, _, r in samples), default=None),
-           "rss_at_1s_mb": at1, "rss_growth": (max(after) / at1 - 1.0) if at1 else None,
-           "rss_growth_time_loop": (max(loop) / at1 - 1.0) if at1 and loop else None,
-           "rss_loop_end_mb": loop[-1] if loop else None,
-           "rss_end_of_run_mb": max(end) if end else None,
+           **rss,
            "same_answers": all(same.values()),
            "same_detail": ", ".join(f"{n} {'equal' if v else 'DIFFERENT'}" for n, v in same.items()),
            "wall_time_s": s_whole.get("wall_time_s"), "t_end": a.t_end}

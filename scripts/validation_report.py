@@ -185,7 +185,7 @@ def seed_rows(R: Path) -> list[list[str]]:
 def density_row(den: list[dict]) -> list[str]:
     """The README's row of the seed's question 2 from density.csv (one row per dx)."""
     head = "2. denser particles (sabo, dx = 1 cm, 5 mm, 2.5 mm)"
-    done = [r for r in den if r["status"] == "completed"]
+    done = [r for r in den if r["status"] == "completed" or str(r.get("peaks_count")) == "True"]
     if not done:
         return [head, "not run"]
     h = done[0].get("h_factor")
@@ -203,7 +203,9 @@ def density_row(den: list[dict]) -> list[str]:
     short = [r for r in done if r.get("gauge_plateau") in ("", None)]
     if short:
         said += "; " + ", ".join(f"{num(1e3 * float(r['dx']), '{:g}')} mm run to "
-                                 f"{num(r['t_reached'], '{:.2g}')} s (no plateau)" for r in short)
+                                 f"{num(r['t_reached'], '{:.2g}')} s"
+                                 + (" (stopped: its peaks, no plateau)" if r["status"] == "terminated"
+                                    else " (no plateau)") for r in short)
     if len(done) < 3:
         said += f"; {3 - len(done)} of the 3 resolutions not run"
     return [head, said]

@@ -64,8 +64,12 @@ def test_density_row_lists_each_dx_and_says_which_has_no_plateau():
     assert said.startswith("dx = 10, 5, 2.5 mm (h = 1.6 dx): gauge peak (10 ms) 36.7 / 40.3 / 41.0 kPa")
     assert "plateau 3.08 / 3.05 / - kPa" in said and "plateau 0.632 / 0.625 / - kN/m" in said
     assert said.endswith("2.5 mm run to 1.3 s (no plateau)")
+    den[2].update(status="terminated", peaks_count="True")
+    assert vr.density_row(den)[1].endswith("2.5 mm run to 1.3 s (stopped: its peaks, no plateau)")
+    den[2]["peaks_count"] = "False"
+    assert "2.5 mm" not in vr.density_row(den)[1].split(":")[0]
     den[1]["status"] = "diverged"
-    assert vr.density_row(den)[1].endswith("1 of the 3 resolutions not run")
+    assert vr.density_row(den)[1].endswith("2 of the 3 resolutions not run")
 
 
 def test_a_bar_inside_a_cell_does_not_split_the_table():
