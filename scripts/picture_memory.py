@@ -7,7 +7,8 @@ For each length, in a fresh process each: a series of three columns (one with dr
 stretches) at dt = 2.5e-4 s is drawn ``--repeat`` times by ``fluid.output.plot_series`` with
 its 10 ms mean, once with the thinning and once with it switched off; prints the peak
 resident memory over the drawing above the resident memory before it (after matplotlib is
-imported and one small picture drawn), and what stays resident after it.
+imported and one small picture drawn), what stays resident after it, and what importing
+matplotlib's pyplot added.
 """
 from __future__ import annotations
 
@@ -45,10 +46,13 @@ def measure(rows: int, thin: bool, repeat: int) -> tuple[float, float]:
     """(peak RSS over the drawing, RSS after it) above the RSS before it [MB], for ``repeat``
     pictures of a ``rows``-row series (in this process)."""
     import numpy as np
-    import matplotlib
-    matplotlib.use("Agg")
     sys.path.insert(0, str(ROOT))
     import fluid.output as fo
+    before = rss_mb()
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot  # noqa: F401
+    measure.import_mb = rss_mb() - before
     if not thin:
         fo.envelope = lambda t, y, bins=0: (t, y)
     rng = np.random.default_rng(0)
@@ -75,9 +79,9 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     if a.child:
         peak, kept = measure(int(a.child[0]), a.child[1] == "thinned", a.repeat)
-        print(f"{peak:.1f},{kept:.1f}")
+        print(f"{peak:.1f},{kept:.1f},{measure.import_mb:.1f}")
         return 0
-    print("rows,drawn,peak_over_start_mb,kept_after_mb")
+    print("rows,drawn,peak_over_start_mb,kept_after_mb,matplotlib_import_mb")
     for rows in a.rows:
         for mode in ("whole", "thinned"):
             r = subprocess.run([sys.executable, __file__, "--child", str(rows), mode,
