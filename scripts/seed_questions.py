@@ -438,6 +438,8 @@ def q_density(P: dict) -> tuple[list, dict | None]:
             r["peaks_count"] = r["status"] == "completed" or (
                 r["status"] == "terminated" and t_peak is not None
                 and r["t_reached"] >= t_peak + 0.1)
+            if r["status"] != "completed":   # its noise is the impact's alone: not comparable
+                r["gauge_noise"] = r["force_noise"] = None
         # each measure against the finest run that has it (a shorter finest run has a peak but
         # no plateau: the plateaus are then against the next coarser)
         for k in ("gauge_peak_avg", "gauge_plateau", "gauge_noise", "force_peak_avg",
@@ -626,13 +628,15 @@ def fig_density(rows, path):
         ax.set_xscale("log")
         ax.set_xticks(dx)
         ax.set_xticklabels([f"{v:g}" for v in dx])
+        ax.minorticks_off()
         ax.invert_xaxis()
         ax.set_xlabel("dx [mm]")
         ax.set_ylabel(lab)
         ax.set_ylim(bottom=0)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    fig.suptitle("sabo scene, default method, one-way: against the particle spacing", fontsize=10)
+    fig.suptitle(f"sabo scene, default method, h = {DENSITY_H_FACTOR:g} dx, one-way: against the "
+                 "particle spacing", fontsize=10)
     save_figure(fig, path)
     return [path]
 
@@ -710,7 +714,7 @@ def _status(r: Run) -> str:
 def _plateau_cell(r: dict) -> str:
     if r["gauge_plateau"] is not None:
         return r["window"]
-    return f"none (run to t = {r['t_asked']:g} s)"
+    return f"none (run to t = {r['t_reached']:.3g} s)"
 
 
 def write_page(path: Path, P: dict, osc: list, dens: list, conv, cpl: list, diag: list,
