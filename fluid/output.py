@@ -271,7 +271,10 @@ class FluidOutputs:
             self.n_png += 1
 
     def plots(self):
+        """The series' pictures at the end of a run (none with ``png`` off)."""
         from fluid.signals import AVG_WINDOW_S
+        if not self.png:
+            return
         if len(self.gauges):
             plot_series(self.out.path("probes.png"), self.probes, list(self.gauges),
                         "pressure [Pa]", "pressure gauges (light: every step)", AVG_WINDOW_S)

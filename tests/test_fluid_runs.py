@@ -34,6 +34,18 @@ def test_hydrostatic_meets_the_issue_numbers(tmp_path):
     assert (tmp_path / "force.csv").read_text().splitlines()[1] == "t,left_wall_Fx,left_wall_Fy"
 
 
+@pytest.mark.parametrize("png", [True, False])
+def test_output_png_false_draws_no_pictures(tmp_path, png):
+    """``output.png = false``: no snapshot picture and no plot at the end (matplotlib is not
+    even needed); true: the series' plots are there."""
+    rc = hydrostatic.main(["--dx", "0.05", "--t-end", "0.05", "--output-dir", str(tmp_path),
+                           "--no-progress", "--set", "output.snapshots=false",
+                           "--set", f"output.png={str(png).lower()}"])
+    assert rc == 0
+    pictures = sorted(p.name for p in tmp_path.glob("*.png"))
+    assert ("probes.png" in pictures and "force.png" in pictures) if png else pictures == []
+
+
 def test_martin_moyce_front_coarse(tmp_path):
     """a/10: the surge front within 20 % RMS of Martin & Moyce (the a/20 and a/40 runs are in
     `make validate`)."""

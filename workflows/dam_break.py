@@ -140,7 +140,8 @@ def finish(summary, outputs, sec):
                    front_final=float(a[-1, 1]),
                    front_reference="Martin & Moyce (1952), n^2 = 2" if ref else
                    f"none: the column is {n2:.3g} a high, Martin & Moyce's data are for 2 a")
-        _plot_front(outputs, sc.column_width, ref)
+        if outputs.png:
+            _plot_front(outputs, sc.column_width, ref)
     if sc.pressure_gauges:
         pa = outputs.probes.array()
         res["peak_pressure"] = {k: float(np.nanmax(pa[:, 1 + i])) if np.isfinite(pa[:, 1 + i]).any() else None
@@ -151,7 +152,8 @@ def finish(summary, outputs, sec):
         if ps:
             res["pressure_metrics"] = pressure_records.metric_settings(exp)
             res["pressure_sensors"] = ps
-            _plot_pressure(outputs, sc, f.rho0, g, exp, ps)
+            if outputs.png:
+                _plot_pressure(outputs, sc, f.rho0, g, exp, ps)
     return res
 
 
