@@ -812,6 +812,12 @@ def _page_oscillation(ctx) -> list[str]:
             L += [f"![{k}]({rel(figs[k])})", ""]
     L += ["Figures: raw series light, the centred 10 ms running means bold; the y range is set "
           "by the running means (raw spikes above it are clipped).", ""]
+    return L + _page_diagnosis(P, diag, figs, rel)
+
+
+def _page_diagnosis(P, diag, figs, rel) -> list[str]:
+    """Question 1's diagnosis: the seed's settings one at a time (Lobovsky)."""
+    L = []
     L += [f"### Why the seed's method diverges: one setting at a time "
           f"(Lobovsky, dx = H/{P['lob_n']}, to t = {T_DIAG:g} s)", "",
           "`seed, but KEY (VALUE)`: the seed's method with KEY set back to the default's VALUE; "
