@@ -46,6 +46,9 @@ def _kill_after_checkpoint(module, argv, out: Path, rows_after: int = 20, timeou
         if seen is not None and len((out / "force.csv").read_text().splitlines()) > seen + rows_after:
             p.kill()
             p.wait()
+            if (out / "summary.json").exists():
+                raise AssertionError("the run had finished when it was killed: give it a "
+                                     "longer t_end after its first checkpoint")
             return
         time.sleep(0.05)
     p.kill()
@@ -53,7 +56,8 @@ def _kill_after_checkpoint(module, argv, out: Path, rows_after: int = 20, timeou
 
 
 def test_fluid_only_killed_and_restarted_gives_the_uninterrupted_files(tmp_path):
-    args = DAM + ["--t-end", "0.3", "--checkpoint-every", "0.1"]
+    # long enough after the first checkpoint for the kill to land while the run still steps
+    args = DAM + ["--t-end", "1.0", "--checkpoint-every", "0.1"]
     assert dam_break.main(args + ["--output-dir", str(tmp_path / "whole")]) == 0
     _kill_after_checkpoint("workflows.dam_break", args, tmp_path / "cut")
     assert not (tmp_path / "cut" / "summary.json").exists()
@@ -66,7 +70,7 @@ def test_fluid_only_killed_and_restarted_gives_the_uninterrupted_files(tmp_path)
 
 
 def test_one_way_killed_and_restarted_gives_the_uninterrupted_files(tmp_path):
-    args = SABO + ["--t-end", "0.3", "--checkpoint-every", "0.1"]
+    args = SABO + ["--t-end", "0.5", "--checkpoint-every", "0.1"]
     assert sabo_dam.main(args + ["--output-dir", str(tmp_path / "whole")]) == 0
     _kill_after_checkpoint("workflows.sabo_dam", args, tmp_path / "cut")
     import h5py
