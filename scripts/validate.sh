@@ -41,6 +41,19 @@ run $PY scripts/gate_study.py --out "$OUT/gate_study" codes \
 run $PY scripts/stability_matrix.py --scene all --out "$OUT/stability"
 run $PY scripts/pressure_validation.py --out "$OUT/pressure"
 run $PY scripts/seed_questions.py --out "$OUT/seed"
+# the pressure correction's error gain by dx and kernel width (decisions 0039 and 0041)
+mkdir -p "$OUT/ppe_mode_gain"
+for dx_h in 0.01:1.3 0.005:1.3 0.0025:1.4; do     # dx: the kernel width that reaches 0.17 s
+  dx=${dx_h%%:*}
+  run $PY scripts/sabo_pressure_mode.py save --at 0.17 --state "$OUT/ppe_mode_gain/state_$dx.pkl" \
+    --dx "$dx" --set fluid.h_factor=${dx_h##*:}
+  for h in 1.3 1.4 1.5 1.6; do
+    run $PY scripts/ppe_mode_gain.py --state "$OUT/ppe_mode_gain/state_$dx.pkl" --dx "$dx" \
+      --set fluid.h_factor=$h > "$OUT/ppe_mode_gain/gain_dx${dx}_h$h.txt"
+  done
+  run $PY scripts/ppe_mode_gain.py --state "$OUT/ppe_mode_gain/state_$dx.pkl" --dx "$dx" \
+    --set fluid.ppe_uniform_term=true > "$OUT/ppe_mode_gain/gain_dx${dx}_uniform_term.txt"
+done
 
 # the soak run: the seed's 20 s scene two-way, killed midway and restarted
 run $PY scripts/soak.py --parallel --out "$OUT/soak"
