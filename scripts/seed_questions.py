@@ -950,6 +950,25 @@ def _page_runs(ctx) -> list[str]:
 
 # -- main ----------------------------------------------------------------------------------------
 
+def measure_dirs(dirs: list, window) -> int:
+    """``--measure``: question 2's measures (10 ms peaks, plateau over ``window``, noise) of any
+    sabo run folders, as CSV on stdout."""
+    cols = ["run", "status", "t_reached", "gauge_peak_avg", "gauge_plateau", "gauge_noise",
+            "force_peak_avg", "force_plateau", "force_noise"]
+    print(",".join(cols))
+    for d in dirs:
+        r = Run(d.name, "sabo_dam", [], dir=d)
+        r.summary = json.loads((d / "summary.json").read_text())
+        ser = sabo_series(r)
+        g = measures(ser["tp"], ser["gauge"], window)
+        f_ = measures(ser["tf"], ser["force"], window)
+        row = [str(d), r.summary["status"], r.summary["t_end"], g["peak_avg"], g["plateau"],
+               g["noise"], f_["peak_avg"], f_["plateau"], f_["noise"]]
+        print(",".join("" if v is None else (f"{v:.6g}" if isinstance(v, float) else str(v))
+                       for v in row))
+    return 0
+
+
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -964,7 +983,11 @@ def main(argv=None) -> int:
     p.add_argument("--finest-t-end", type=float, default=None,
                    help="question 2: a shorter t_end for the finest dx (if 2.3 s cannot finish)")
     p.add_argument("--no-run", action="store_true", help="run nothing: tables from what exists")
+    p.add_argument("--measure", nargs="+", metavar="DIR", default=None,
+                   help="print question 2's measures of these sabo run folders; run nothing")
     a = p.parse_args(argv)
+    if a.measure:
+        return measure_dirs([Path(d) for d in a.measure], plan(a.quick, None)["sabo_window"])
     out = Path(a.out)
     out = out if out.is_absolute() else ROOT / out
     if a.quick:

@@ -120,3 +120,31 @@ def test_noise_of_a_smooth_signal_is_near_zero_with_a_varying_dt():
     # the same signal plus the spike train: the noise is the train's amplitude
     y2 = y + 30.0 * np.where(np.arange(t.size) % 2 == 0, 1.0, -1.0)
     assert signals.noise_rms(t, y2) == pytest.approx(30.0, rel=0.1)
+
+
+def test_seed_questions_measure_reads_any_sabo_run_folder(tmp_path, capsys):
+    """``scripts/seed_questions.py --measure DIR``: question 2's measures of a run folder; on a
+    synthetic run whose gauge and force are constant after a ramp, the plateaus are the
+    constants and the noise is ~0."""
+    import sys
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "scripts"))
+    import seed_questions
+    d = tmp_path / "run"
+    d.mkdir()
+    t = np.arange(0, 2.3 + 1e-9, 1e-3)
+    gauge = np.where(t < 0.2, np.nan, np.minimum(1.0, (t - 0.2) / 0.1) * 3000.0)
+    fx = np.minimum(1.0, t / 0.3) * 600.0
+    (d / "summary.json").write_text(json.dumps({"status": "completed", "t_end": float(t[-1])}))
+    with open(d / "probes.csv", "w") as f:
+        f.write("# gauges\nt,gauge_5cm\n")
+        f.writelines(f"{a!r},{'' if math.isnan(b) else repr(b)}\n" for a, b in zip(t, gauge))
+    with open(d / "force.csv", "w") as f:
+        f.write("# meters\nt,plate_Fx,plate_Fy\n")
+        f.writelines(f"{a!r},{b!r},0.0\n" for a, b in zip(t, fx))
+    assert seed_questions.main(["--measure", str(d)]) == 0
+    head, row = capsys.readouterr().out.strip().splitlines()
+    r = dict(zip(head.split(","), row.split(",")))
+    assert float(r["gauge_plateau"]) == pytest.approx(3000.0, rel=1e-6)
+    assert float(r["force_plateau"]) == pytest.approx(600.0, rel=1e-6)
+    assert float(r["gauge_peak_avg"]) == pytest.approx(3000.0, rel=1e-6)
+    assert float(r["force_noise"]) < 1.0
