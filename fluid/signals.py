@@ -36,16 +36,29 @@ def running_mean(t, y, window: float = AVG_WINDOW_S, centred: bool = False) -> n
     return m
 
 
-def peak_running_mean(t, y, window: float = AVG_WINDOW_S) -> float:
-    """max over time of the trailing ``window`` mean of y (dry/NaN samples skipped): how a
-    gauge or force meter with a finite response reads an impact."""
+def _wet_running_mean(t, y, window: float):
+    """(t, y, trailing ``window`` mean) over the finite samples; the mean is None for fewer
+    than two."""
     t = np.asarray(t, float)
     y = np.asarray(y, float)
     ok = np.isfinite(y)
     t, y = t[ok], y[ok]
-    if t.size < 2:
+    return t, y, (running_mean(t, y, window) if t.size >= 2 else None)
+
+
+def peak_running_mean(t, y, window: float = AVG_WINDOW_S) -> float:
+    """max over time of the trailing ``window`` mean of y (dry/NaN samples skipped): how a
+    gauge or force meter with a finite response reads an impact."""
+    t, y, m = _wet_running_mean(t, y, window)
+    if m is None:
         return float(y.max()) if y.size else 0.0
-    return float(np.nanmax(running_mean(t, y, window)))
+    return float(np.nanmax(m))
+
+
+def peak_time(t, y, window: float = AVG_WINDOW_S) -> float | None:
+    """When the trailing ``window`` mean of y peaks (None: fewer than two wet samples)."""
+    t, _, m = _wet_running_mean(t, y, window)
+    return None if m is None else float(t[int(np.nanargmax(m))])
 
 
 def first_wet(t, y, level: float = 0.0) -> float | None:

@@ -832,14 +832,14 @@ class SPHSolver:
         growth = period_two_growth(series)
         if growth is None:
             return ""
+        wider = f"--set fluid.h_factor={_round_up(self.h / self.dx + 0.2)}"
+        remedy = (f"a wider kernel damps it: {wider}" if self.cfg.ppe_uniform_term else
+                  "the PPE's uniform term removes its cause: --set fluid.ppe_uniform_term=true "
+                  f"(or a wider kernel: {wider})")
         return (f"; the fluid's mean pressure alternated step by step over the last "
                 f"{len(series)} steps, growing {growth:.2f}x every two: a period-2 mode of "
                 f"the pressure correction (docs/decisions/0039-sabo-fine-dx-pressure-oscillation"
-                f".md); " + ("a wider kernel damps it: --set fluid.h_factor="
-                             f"{_round_up(self.h / self.dx + 0.2)}" if self.cfg.ppe_uniform_term else
-                             "the PPE's uniform term removes its cause: --set "
-                             "fluid.ppe_uniform_term=true (or a wider kernel: --set "
-                             f"fluid.h_factor={_round_up(self.h / self.dx + 0.2)})"))
+                f".md); {remedy}")
 
     # --- measuring -------------------------------------------------------------------------------
     def pressure_at(self, points) -> np.ndarray:

@@ -42,9 +42,9 @@ def peak_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def measure(rows: int, thin: bool, repeat: int) -> tuple[float, float]:
-    """(peak RSS over the drawing, RSS after it) above the RSS before it [MB], for ``repeat``
-    pictures of a ``rows``-row series (in this process)."""
+def measure(rows: int, thin: bool, repeat: int) -> tuple[float, float, float]:
+    """(peak RSS over the drawing, RSS after it) above the RSS before it, and what importing
+    pyplot added [MB], for ``repeat`` pictures of a ``rows``-row series (in this process)."""
     import numpy as np
     sys.path.insert(0, str(ROOT))
     import fluid.output as fo
@@ -52,7 +52,7 @@ def measure(rows: int, thin: bool, repeat: int) -> tuple[float, float]:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot  # noqa: F401
-    measure.import_mb = rss_mb() - before
+    import_mb = rss_mb() - before
     if not thin:
         fo.envelope = lambda t, y, bins=0: (t, y)
     rng = np.random.default_rng(0)
@@ -68,7 +68,7 @@ def measure(rows: int, thin: bool, repeat: int) -> tuple[float, float]:
         for k in range(repeat):
             fo.plot_series(Path(d, f"p{k}.png"), _Series(a, cols), cols[1:], "y", mean_window=0.01)
         gc.collect()
-        return max(peak_mb(), p0) - max(p0, r0), rss_mb() - r0
+        return max(peak_mb(), p0) - max(p0, r0), rss_mb() - r0, import_mb
 
 
 def main(argv=None) -> int:
@@ -78,8 +78,8 @@ def main(argv=None) -> int:
     ap.add_argument("--child", nargs=2, metavar=("ROWS", "MODE"), help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.child:
-        peak, kept = measure(int(a.child[0]), a.child[1] == "thinned", a.repeat)
-        print(f"{peak:.1f},{kept:.1f},{measure.import_mb:.1f}")
+        peak, kept, import_mb = measure(int(a.child[0]), a.child[1] == "thinned", a.repeat)
+        print(f"{peak:.1f},{kept:.1f},{import_mb:.1f}")
         return 0
     print("rows,drawn,peak_over_start_mb,kept_after_mb,matplotlib_import_mb")
     for rows in a.rows:

@@ -102,8 +102,7 @@ def describe(s, idx, order, vec) -> str:
     m = np.abs(vec)
     kind = s.kind[idx]
     x = s.x[idx]
-    mm = np.zeros(len(idx))
-    mm[:] = m[order]
+    mm = m[order]                     # by particle (idx), from the rows' order
     fl = kind == FLUID
     share = float((mm[fl] ** 2).sum() / max((mm ** 2).sum(), 1e-300))
     c = (mm[:, None] ** 2 * x).sum(axis=0) / max((mm ** 2).sum(), 1e-300)

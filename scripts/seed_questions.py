@@ -382,16 +382,6 @@ def _diag_row(base, variant, val, r: Run, refser) -> dict:
     return row
 
 
-def _peak_time(t, y) -> float | None:
-    """When the trailing 10 ms running mean of y peaks (dry samples left out)."""
-    t, y = np.asarray(t, float), np.asarray(y, float)
-    ok = np.isfinite(y)
-    if ok.sum() < 2:
-        return None
-    m = signals.running_mean(t[ok], y[ok], WINDOW)
-    return float(t[ok][int(np.nanargmax(m))])
-
-
 def _win_text(win) -> str:
     return f"[{win[0]:g}, {win[1]:g}] s"
 
@@ -421,10 +411,10 @@ def q_density(P: dict) -> tuple[list, dict | None]:
                          wall_time_s=s["wall_time_s"], ms_per_step=s.get("ms_per_step"),
                          load_avg=r.meta.get("load_avg_1min_at_start"),
                          gauge_first_wet=g["first_wet"], gauge_peak_raw=g["peak_raw"],
-                         gauge_peak_avg=g["peak_avg"], gauge_peak_t=_peak_time(ser["tp"], ser["gauge"]),
+                         gauge_peak_avg=g["peak_avg"], gauge_peak_t=signals.peak_time(ser["tp"], ser["gauge"]),
                          gauge_plateau=g["plateau"], gauge_noise=g["noise"],
                          force_peak_raw=f["peak_raw"], force_peak_avg=f["peak_avg"],
-                         force_peak_t=_peak_time(ser["tf"], ser["force"]),
+                         force_peak_t=signals.peak_time(ser["tf"], ser["force"]),
                          force_plateau=f["plateau"], force_noise=f["noise"]))
     rows.sort(key=lambda r: -r["dx"])
     conv = None
