@@ -65,9 +65,9 @@ LOBOVSKY_REFERENCE = ROOT / "results" / "validate" / "pressure" / "lobovsky_H120
 NOISE_RATIO_TARGET = 5.0         # the default's noise at least 5x below the seed method's
 PLATEAU_TARGET = 0.05            # the default's plateau within 5 % of the converged value
 SABO_GAUGE = "gauge_5cm"
-# question 2 keeps h/dx fixed at every dx, at a kernel width whose measured period-2 gain
-# carries the sabo scene down to 2.5 mm (1.3, the default, diverges at 5 mm, 1.4 at 2.5 mm:
-# docs/decisions/0039-sabo-fine-dx-pressure-oscillation.md, scripts/ppe_mode_gain.py)
+# question 2 keeps h/dx fixed at every dx (h = DENSITY_H_FACTOR dx), at a kernel width whose
+# period-2 gain, measured by scripts/ppe_mode_gain.py, carries the sabo scene down to 2.5 mm
+# (docs/decisions/0039-sabo-fine-dx-pressure-oscillation.md)
 DENSITY_H_FACTOR = 1.6
 SABO_METER = "plate"
 QUIET_COUPLED = ["--set", "output.progress=false", "--set", "output.snapshots=false",
