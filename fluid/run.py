@@ -1,17 +1,24 @@
-"""The fluid time loop: progress bar, sampling, snapshots, faults.
+"""The time loop of every scene (:class:`TimeLoop`), and the fluid-only run on it (:func:`run`).
 
-``run(solver, outputs, t_end, ...)`` steps until ``t_end`` (or ``max_steps``), sampling every
-``sample_every`` steps and snapshotting every ``snapshot_dt`` seconds of flow. On divergence it
-flushes every time series, writes the last good state as a snapshot and re-raises with the
-message; on Ctrl-C it flushes and returns with ``status = "interrupted"``. It returns the run's
-summary: ``steps``, ``particles``, ``dt``, ``wall_time_s``, ``ms_per_step`` (JIT warm-up
-excluded: the first step is timed apart as ``first_step_s``), per-phase ms per step, warnings.
+A loop advances one *unit* at a time, a fluid step (fluid-only scenes) or a coupling window
+(coupled ones), until its ``more()`` says stop. After each unit it writes what is due: a
+sample of the series every ``sample_every`` units, a particle snapshot every ``snapshot_dt``
+seconds of flow, a checkpoint every ``checkpoint_every`` seconds of flow; then the progress
+line. It keeps the particles before each unit as the last good state. A fault ends the loop,
+never with an exception: the scene's own faults first (``faults``: a diverging fluid, a dead
+peer, ...), then a failed write (``io-error``), Ctrl-C (``interrupted``), SIGTERM
+(``terminated``) and anything else (``failed``, its traceback printed). :meth:`TimeLoop.close`
+then keeps everything computed: the last good particles of a stopped run, the series flushed.
+
+``run(solver, outputs, t_end, ...)`` is the fluid-only run; its summary: ``steps``,
+``particles``, ``dt``, ``wall_time_s``, ``ms_per_step`` (JIT warm-up excluded: the first step
+is timed apart as ``first_step_s``), per-phase ms per step, warnings.
 """
 from __future__ import annotations
 
+import math
 import time
-
-import numpy as np
+import traceback
 
 from fluid.progress import Progress
 from fluid.solver import PHASES, FluidDivergence
@@ -48,112 +55,194 @@ def io_error(e: OSError) -> str:
     return f"writing the outputs failed: {e.strerror or e}{where}; the run stopped there"
 
 
-class _Timer:
-    """A loop's wall time, with its first step (the JIT warm-up) timed apart."""
+# a fluid-only run's own faults: (exception type, status, its error text)
+FLUID_FAULTS = ((FluidDivergence, "diverged", str),)
 
-    def __init__(self, solver):
+
+class TimeLoop:
+    """One loop of units (see the module docstring). Keyword arguments:
+
+    ``advance()``: runs one unit and returns its report (handed to ``describe``);
+    ``more()``: whether another unit is due; ``describe(loop, report)``: the progress line's
+    note, every ``progress_every`` units; ``faults``: ``(type, status, text(e))`` triples
+    tried in order before the common ones; ``on_checkpoint(loop_state)``: writes a checkpoint,
+    ``loop_state`` being ``{"n": units, "next_snap": s}`` (what ``resume`` gives back on a
+    restart: then no first sample or snapshot is written); ``snapshot_tag``: the snapshots'
+    title (the last one's is ``"<tag> final"``).
+    """
+
+    def __init__(self, solver, outputs, *, advance, more, t_end: float, label: str,
+                 progress: bool = True, progress_every: int = 20, describe=None,
+                 sample_every: int = 1, snapshot_dt: float = 0.0, checkpoint_every: float = 0.0,
+                 on_checkpoint=None, resume: dict | None = None, faults=(), snapshot_tag=""):
+        self.solver, self.outputs = solver, outputs
+        self.advance, self.more, self.describe = advance, more, describe
+        self.t_end, self.label, self.progress = t_end, label, progress
+        self.progress_every, self.sample_every = progress_every, sample_every
+        self.snapshot_dt, self.snapshot_tag = snapshot_dt or 0.0, snapshot_tag
+        self.on_checkpoint, self.faults = on_checkpoint, tuple(faults)
+        self.every = checkpoint_every if on_checkpoint is not None else 0.0
+        self.status, self.error, self.last_good = "completed", None, None
         self.t0 = time.perf_counter()
         self.steps0 = solver.step_count
-        self.first_step = None
-        self.timings0 = None
-        self.t_loop = None
-
-    def stepped(self, solver, t_step0: float) -> None:
-        """Called after each step begun at ``t_step0`` (perf_counter)."""
-        if self.first_step is None:
-            self.first_step = time.perf_counter() - t_step0
-            self.timings0 = dict(solver.timings)
-            self.t_loop = time.perf_counter()
-
-    def elapsed(self) -> float:
-        return time.perf_counter() - self.t0
-
-    def summary(self, solver, wall: float) -> dict:
-        """The timing keys of the summary: steps after the first one only."""
-        timed_steps = max(solver.step_count - self.steps0 - 1, 0)
-        loop_wall = (time.perf_counter() - self.t_loop) if self.t_loop else 0.0
-        phases = {}
-        if self.timings0 is not None and timed_steps:
-            phases = {k: 1e3 * (solver.timings[k] - self.timings0[k]) / timed_steps for k in PHASES}
-        return dict(wall_time_s=wall, first_step_s=self.first_step,
-                    ms_per_step=(1e3 * loop_wall / timed_steps) if timed_steps else None,
-                    phases_ms_per_step=phases,
-                    particle_steps_per_s=((solver.n_particles * timed_steps / loop_wall)
-                                          if loop_wall else None))
-
-
-class _Schedule:
-    """When a loop samples the series, writes a snapshot and a checkpoint."""
-
-    def __init__(self, solver, outputs, sample_every, snapshot_dt, checkpoint_every,
-                 on_checkpoint, resume):
-        self.solver, self.outputs = solver, outputs
-        self.sample_every, self.snapshot_dt = sample_every, snapshot_dt
-        self.on_checkpoint = on_checkpoint
-        self.every = checkpoint_every if on_checkpoint is not None else 0.0
-        self.next_ck = ((np.floor(solver.t / self.every + 1e-9) + 1) * self.every
-                        if self.every > 0 else np.inf)
-        self.next_snap = solver.t if resume is None else resume["next_snap"]
+        self.n = resume.get("n", 0) if resume is not None else 0
+        self.n0 = self.n
+        self.first_s = self.t_first = self.t_stop = self.timings0 = None
+        self.steps_first = 0
+        self.next_ck = ((math.floor(solver.t / self.every + 1e-9) + 1) * self.every
+                        if self.every > 0 else math.inf)
+        self.next_snap = resume["next_snap"] if resume is not None else math.inf
         if resume is None and outputs is not None:      # a restart has its first sample
             outputs.sample()
-            if snapshot_dt:
-                outputs.snapshot()
-                self.next_snap = solver.t + snapshot_dt
+            if self.snapshot_dt:
+                outputs.snapshot(snapshot_tag)
+                self.next_snap = solver.t + self.snapshot_dt
 
-    def after_step(self, k: int) -> None:
-        """The outputs and the checkpoint due after the loop's ``k``-th step."""
-        solver, outputs, every = self.solver, self.outputs, self.every
+    # -- the loop ----------------------------------------------------------------------------
+
+    def run(self) -> tuple[str, str | None]:
+        """Unit after unit while ``more()``; returns (status, error)."""
+        bar = Progress(self.t_end, self.label, enabled=self.progress)
+        try:
+            while self.more():
+                self._unit(bar)
+        except BaseException as e:       # noqa: B902 - every fault is turned into a status
+            self.status, self.error = self._fault(e)
+        finally:
+            bar.close()
+            self.t_stop = time.perf_counter()
+        return self.status, self.error
+
+    def _unit(self, bar) -> None:
+        """One unit, then its samples, snapshot, checkpoint and progress line when due."""
+        s = self.solver
+        self.last_good = (s.t, s.x.copy(), s.v.copy(), s.p.copy(), s.kind.copy())
+        t_unit = time.perf_counter()
+        report = self.advance()
+        self.n += 1
+        if self.t_first is None:                  # the first unit (JIT) is not timed
+            self.t_first = time.perf_counter()
+            self.first_s = self.t_first - t_unit
+            self.timings0 = dict(s.timings)
+            self.steps_first = s.step_count - self.steps0
+        self._write_due()
+        if self.progress and self.n % self.progress_every == 0:
+            bar.update(s.t, self.describe(self, report) if self.describe else "")
+
+    def _write_due(self) -> None:
+        """The sample, snapshot and checkpoint due after the ``n``-th unit."""
+        s, outputs, every = self.solver, self.outputs, self.every
         if outputs is not None:
-            if k % self.sample_every == 0:
+            if self.n % self.sample_every == 0:
                 outputs.sample()
-            if self.snapshot_dt and solver.t >= self.next_snap - 1e-9:
-                outputs.snapshot()
+            if self.snapshot_dt and s.t >= self.next_snap - 1e-9:
+                outputs.snapshot(self.snapshot_tag)
                 self.next_snap += self.snapshot_dt
-        if solver.t >= self.next_ck - 1e-9 * every:
-            self.on_checkpoint(solver, {"next_snap": self.next_snap})
-            while self.next_ck <= solver.t + 1e-9 * every:
+        if s.t >= self.next_ck - 1e-9 * every:
+            self.on_checkpoint({"n": self.n, "next_snap": self.next_snap})
+            while self.next_ck <= s.t + 1e-9 * every:
                 self.next_ck += every
 
+    def _fault(self, e: BaseException) -> tuple[str, str]:
+        """(status, error) of the fault that ended the loop."""
+        for kind, status, text in self.faults:
+            if isinstance(e, kind):
+                return status, text(e)
+        if isinstance(e, OSError):           # the outputs could not be written (a full disk)
+            return "io-error", io_error(e)
+        if isinstance(e, KeyboardInterrupt):
+            return stop_reason(e)
+        if not isinstance(e, Exception):     # SystemExit and the like are not the run's faults
+            raise e
+        traceback.print_exc()                # anything else: say what, keep what was computed
+        return "failed", f"{type(e).__name__}: {e}"
+
+    # -- after the loop ----------------------------------------------------------------------
+
+    def close(self) -> tuple[str, str | None]:
+        """Everything computed kept: a stopped run's last good particles (a completed one's
+        final picture), the series closed; a write that fails turns a completed run's status
+        into ``io-error`` (and is a warning). Returns (status, error)."""
+        outputs = self.outputs
+        try:
+            if self.status != "completed" and self.last_good is not None and outputs.writer is not None:
+                outputs.writer.write(*self.last_good)
+            elif self.snapshot_dt and outputs.png:
+                outputs.snapshot(f"{self.snapshot_tag} final".strip())
+        except OSError as e:
+            self._write_failed(e, "the last snapshot")
+        try:
+            outputs.close()
+        except OSError as e:
+            self._write_failed(e, "flushing the outputs")
+        return self.status, self.error
+
+    def _write_failed(self, e: OSError, what: str) -> None:
+        if self.status == "completed":
+            self.status, self.error = "io-error", io_error(e)
+        self.solver.warnings.append(f"{what}: {io_error(e)}")
+
+    def timing(self) -> dict:
+        """The loop's times: ``first_unit_s``, ``loop_wall_s`` (after the first unit),
+        ``timed_steps`` (the fluid steps after the first unit) and ``phases`` (each of the
+        solver's phases in ms per timed step)."""
+        s = self.solver
+        timed = s.step_count - self.steps0 - self.steps_first
+        wall = (self.t_stop - self.t_first) if self.t_first is not None else 0.0
+        phases = {}
+        if self.timings0 is not None and timed > 0:
+            phases = {k: 1e3 * (s.timings[k] - self.timings0[k]) / timed for k in PHASES}
+        return {"first_unit_s": self.first_s, "loop_wall_s": wall, "timed_steps": timed,
+                "phases": phases}
+
+    def plots(self) -> None:
+        """The series' pictures (a failed plot is a warning: it must never lose a run)."""
+        try:
+            self.outputs.plots()
+        except Exception as e:
+            self.solver.warnings.append(f"plotting failed: {e}")
+
+
+# -- the fluid-only run ------------------------------------------------------------------------
 
 def run(solver, outputs=None, t_end=1.0, max_steps=None, sample_every=1, snapshot_dt=None,
-        progress=True, on_step=None, label="fluid", checkpoint_every=0.0, on_checkpoint=None,
-        resume=None):
-    """``checkpoint_every`` (s of flow, 0: none): ``on_checkpoint(solver, {"next_snap": ...})``
-    is called then; ``resume``: a restart's {"next_snap": ...} (the solver restored, the
-    outputs appending): no first sample or snapshot, the snapshots' schedule kept."""
-    timer = _Timer(solver)
-    bar = Progress(t_end, label, enabled=progress)
-    status, error = "completed", None
-    last_good = None
-    schedule = _Schedule(solver, outputs, sample_every, snapshot_dt, checkpoint_every,
-                         on_checkpoint, resume)
-    try:
-        while solver.t < t_end - 1e-12 and (max_steps is None
-                                             or solver.step_count - timer.steps0 < max_steps):
-            last_good = (solver.t, solver.x.copy(), solver.v.copy(), solver.p.copy(), solver.kind.copy())
-            ts = time.perf_counter()
-            solver.step()
-            timer.stepped(solver, ts)
-            k = solver.step_count - timer.steps0
-            schedule.after_step(k)
-            if on_step is not None:
-                on_step(solver)
-            if progress and (k % 20 == 0):
-                rate = k / max(timer.elapsed(), 1e-9)
-                bar.update(solver.t, f"{rate:.0f} steps/s, ppe {solver.last_ppe_iterations} it")
-    except FluidDivergence as e:
-        status, error = "diverged", str(e)
-    except KeyboardInterrupt as e:
-        status, error = stop_reason(e)
-    except OSError as e:                 # the outputs could not be written (a full disk, ...)
-        status, error = "io-error", io_error(e)
-    finally:
-        bar.close()
-    wall = timer.elapsed()
-    times = timer.summary(solver, wall)
+        progress=True, label="fluid", checkpoint_every=0.0, on_checkpoint=None, resume=None):
+    """Steps ``solver`` to ``t_end`` (or ``max_steps`` steps of this call) on a
+    :class:`TimeLoop`; returns the run's summary. ``checkpoint_every`` (s of flow, 0: none):
+    ``on_checkpoint(solver, loop_state)`` is called then; ``resume``: a restart's loop state
+    (the solver restored, the outputs appending)."""
+    steps0 = solver.step_count
+
+    def more():
+        return solver.t < t_end - 1e-12 and (max_steps is None
+                                             or solver.step_count - steps0 < max_steps)
+
+    def describe(loop, _report):
+        rate = (loop.n - loop.n0) / max(time.perf_counter() - loop.t0, 1e-9)
+        return f"{rate:.0f} steps/s, ppe {solver.last_ppe_iterations} it"
+
+    loop = TimeLoop(solver, outputs, advance=solver.step, more=more, t_end=t_end, label=label,
+                    progress=progress, progress_every=20, describe=describe,
+                    sample_every=sample_every, snapshot_dt=snapshot_dt,
+                    checkpoint_every=checkpoint_every, faults=FLUID_FAULTS,
+                    on_checkpoint=((lambda state: on_checkpoint(solver, state))
+                                   if on_checkpoint is not None else None),
+                    resume=resume)
+    status, error = loop.run()
+    times = _fluid_times(loop)
     if outputs is not None:
-        status, error = close_outputs(solver, outputs, status, error, last_good, snapshot_dt)
+        status, error = loop.close()
+        loop.plots()
     return run_summary(solver, status, error, times)
+
+
+def _fluid_times(loop: TimeLoop) -> dict:
+    """The timing keys of a fluid-only run's summary."""
+    t = loop.timing()
+    n, wall = t["timed_steps"], t["loop_wall_s"]
+    return dict(wall_time_s=loop.t_stop - loop.t0, first_step_s=t["first_unit_s"],
+                ms_per_step=(1e3 * wall / n) if n else None, phases_ms_per_step=t["phases"],
+                particle_steps_per_s=(loop.solver.n_particles * n / wall) if wall else None)
 
 
 def run_summary(solver, status, error, times: dict) -> dict:
@@ -181,29 +270,3 @@ def run_summary(solver, status, error, times: dict) -> dict:
         particle_steps_per_s=times["particle_steps_per_s"],
         warnings=list(solver.warnings),
     )
-
-
-def close_outputs(solver, outputs, status, error, last_good, snapshot_dt):
-    """Everything computed kept: a stopped run's last good particles (a completed one's final
-    picture), the series closed, the plots; a write that fails turns a completed run's status
-    into ``io-error``. Returns (status, error)."""
-    try:
-        if status != "completed" and last_good is not None and outputs.writer is not None:
-            t, x, v, p, kind = last_good
-            outputs.writer.write(t, x, v, p, kind)
-        elif snapshot_dt and outputs.png:
-            outputs.snapshot("final")
-    except OSError as e:
-        if status == "completed":
-            status, error = "io-error", io_error(e)
-        solver.warnings.append(f"the last snapshot: {io_error(e)}")
-    try:
-        outputs.close()
-    except OSError as e:
-        if status == "completed":
-            status, error = "io-error", io_error(e)
-    try:
-        outputs.plots()
-    except Exception as e:  # a plot must never lose a run
-        solver.warnings.append(f"plotting failed: {e}")
-    return status, error

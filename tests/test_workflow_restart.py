@@ -102,6 +102,21 @@ def test_implicit_restart_from_the_older_checkpoint_is_bit_identical(tmp_path):
     _series_equal(tmp_path / "whole", cut, ("probes.csv", "force.csv", "gate_tip.csv", "coupling.csv"))
 
 
+def test_fluid_restart_keeps_the_sampling_phase(tmp_path):
+    """A sample every 4 steps, restarted from the checkpoint at step 75: the samples stay on the
+    uninterrupted run's steps (the loop's unit count is in the checkpoint)."""
+    args = DAM + ["--t-end", "0.2", "--checkpoint-every", "0.05", "--set", "run.sample_every=4"]
+    assert dam_break.main(args + ["--output-dir", str(tmp_path / "whole")]) == 0
+    cut = tmp_path / "cut"
+    shutil.copytree(tmp_path / "whole", cut)
+    cks = checkpoint.all_checkpoints(cut)
+    cks[-1].unlink()
+    (cut / "summary.json").unlink()
+    assert checkpoint.read(checkpoint.latest(cut))["step"] % 4 != 0
+    assert dam_break.main(["--restart", str(cut)]) == 0
+    _series_equal(tmp_path / "whole", cut, ("probes.csv", "force.csv", "front.csv"))
+
+
 def test_restart_refuses_other_flags_and_a_folder_without_checkpoints(tmp_path, capsys):
     assert dam_break.main(DAM + ["--max-steps", "2", "--output-dir", str(tmp_path)]) == 0
     assert dam_break.main(["--restart", str(tmp_path)]) == 2

@@ -31,7 +31,8 @@ Outputs (``--output-dir``, default ``results/cantilever``): ``config.toml``, ``s
 (``tip_deflection`` and its error against the reference, ``first_frequency_hz`` and its error,
 ``energy_drift_rel``), the free vibration's tip series and plots, the convergence table.
 
-Exit codes: 0 completed; 2 bad input or mesh, before anything runs.
+Exit codes: 0 completed; 1 summary.json could not be written; 2 bad input or mesh, before
+anything runs.
 """
 from __future__ import annotations
 
@@ -202,7 +203,7 @@ def run(scfg, ccfg, out: RunOutput) -> dict:
         "ms_per_step": 1e3 * step_time / steps if steps else None,
         "setup_timings_s": s.timings, "warnings": warnings})
     if root:
-        out.write_summary(summary)
+        summary["summary_written"] = out.save_summary(summary, s.t)
         out.close()
         _plots(out, scfg, ccfg, s, summary)
     return summary
@@ -279,7 +280,7 @@ def _convergence(scfg, ccfg, out, summary, warnings, wall0) -> dict:
                     "wall_time_s": time.perf_counter() - wall0, "ms_per_step": None,
                     "warnings": warnings})
     if root:
-        out.write_summary(summary)
+        summary["summary_written"] = out.save_summary(summary, 0.0)
     return summary
 
 
@@ -397,7 +398,7 @@ def main(argv=None) -> int:
             if summary.get(k) is not None:
                 print(f"{k:28s} {summary[k]:.6g}")
         print(f"outputs in {args.output_dir}")
-    return 0
+    return 0 if summary.pop("summary_written", True) else 1
 
 
 if __name__ == "__main__":

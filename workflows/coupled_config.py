@@ -1,4 +1,4 @@
-"""The coupled scenes' configuration: the ``[output]`` section, what a scene hands to the coupled
+"""The coupled scenes' configuration: what a scene hands to the coupled
 machinery (:class:`SceneSetup`, :class:`Workflow`), the command line and the resolved sections
 (preset TOML <- ``--config FILE`` <- CLI flags <- ``--set section.key=value``), and the couplings
 refused before a run (:func:`check_coupling`)."""
@@ -13,6 +13,7 @@ from typing import Any, Callable
 
 from workflows.cli import add_common_args
 from workflows.config import ConfigError, apply_overrides, load_sections, merge, read_toml
+from workflows.output import OutputConfig
 
 
 CLI_COUPLING = ("none", "one-way", "explicit", "implicit")
@@ -22,28 +23,6 @@ EXIT_OK, EXIT_FAILED, EXIT_INPUT = 0, 1, 2
 class InputError(Exception):
     """Bad input found before the run (exit code 2)."""
 
-
-
-@dataclass(frozen=True)
-class OutputConfig:
-    """The ``[output]`` section."""
-    sample_every: int = 1          # coupling windows between samples of probes/force/tip
-    snapshot_dt: float = 0.05      # s of flow between particle snapshots (0: none)
-    png: bool = True               # a PNG per particle snapshot, and plots at the end
-    snapshots: bool = True         # particles.h5 / particles.xdmf
-    xdmf_dt: float = 0.05          # s between structure.xdmf frames (0: first and last only)
-    progress: bool = True          # progress on the terminal (a line every 5 % in a log)
-    checkpoint_every: float = 0.0  # s of flow between checkpoints (0: none; --checkpoint-every)
-
-    def __post_init__(self):
-        if not self.checkpoint_every >= 0:
-            raise ConfigError(f"output.checkpoint_every = {self.checkpoint_every}: must be >= 0 "
-                              f"(s of flow between checkpoints; 0: none)")
-        if self.sample_every < 1:
-            raise ConfigError(f"output.sample_every = {self.sample_every}: must be >= 1")
-        for k in ("snapshot_dt", "xdmf_dt"):
-            if getattr(self, k) < 0:
-                raise ConfigError(f"output.{k} = {getattr(self, k)}: must be >= 0 (0: off)")
 
 
 @dataclass

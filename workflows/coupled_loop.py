@@ -6,7 +6,6 @@ import json
 import math
 import sys
 import time
-import traceback
 import warnings
 from pathlib import Path
 
@@ -151,7 +150,7 @@ class CoupledRun:
         """The scheme; from a checkpoint, the states and the loop's positions restored; from
         t = 0, the first samples and snapshot."""
         from coupling.schemes import make_scheme
-        ck, solver, ocfg = self.ck, self.solver, self.ocfg
+        ck, solver = self.ck, self.solver
         if ck is not None and self.uses_solid:    # before the scheme reads (and writes) the solid
             if isinstance(self.solid, WritingSolid):
                 self.solid.restore(ck["solid"])
@@ -159,23 +158,46 @@ class CoupledRun:
                 self.solid.read_checkpoint(str(self.restart))
         self.scheme = make_scheme(self.ccfg, self.fp, self.timed, self.mapping, dt=solver.dt,
                                   dx=solver.dx, recorder=self.recorder, on_window=self.on_window)
-        self.n_win, self.next_snap = 0, math.inf
+        resume = None
         if ck is not None:
             self.fp.restore(ck["fluid"])
             self.scheme.restore(ck["scheme"])
             self.state.update(ck["loop"]["state"])
-            self.n_win, self.next_snap = ck["loop"]["n_win"], ck["loop"]["next_snap"]
-        else:
-            if self.uses_solid:
-                self.tip_ts.append([self.scheme.t, *self.free_end.displacements(self.scheme.u)])
-                if self.watch is not None:
-                    self.watch_ts.append([self.scheme.t, *self.watch.values(self.scheme.u)])
-            self.fout.sample()
-            if ocfg.snapshot_dt > 0:
-                self.fout.snapshot(self.wf.name)
-                self.next_snap = solver.t + ocfg.snapshot_dt
-        every = ocfg.checkpoint_every
-        self.next_ck = (math.floor(solver.t / every + 1e-9) + 1) * every if every > 0 else math.inf
+            resume = {"n": ck["loop"]["n_win"], "next_snap": ck["loop"]["next_snap"]}
+        elif self.uses_solid:
+            self.tip_ts.append([self.scheme.t, *self.free_end.displacements(self.scheme.u)])
+            if self.watch is not None:
+                self.watch_ts.append([self.scheme.t, *self.watch.values(self.scheme.u)])
+        self.time_loop = self._time_loop(resume)
+
+    def _time_loop(self, resume):
+        """The run's :class:`fluid.run.TimeLoop`: a unit is a coupling window; the coupled
+        faults named before the common ones."""
+        from coupling.protocol import CouplingError
+        from coupling.transport import PeerError
+        from fluid.run import TimeLoop
+        from fluid.solver import FluidDivergence
+        from structure.config import StructureDivergence
+        scene, ocfg, scheme = self.sections["scene"], self.ocfg, self.scheme
+        note = lambda e, side: f"{side}: {e}" + _unconverged_note(scheme)   # noqa: E731
+        faults = ((FluidDivergence, "diverged", lambda e: note(e, "fluid")),
+                  (StructureDivergence, "diverged", lambda e: note(e, "structure")),
+                  (PeerError, "peer-failed", str), (CouplingError, "coupling-failed", str))
+        max_steps = scene.max_steps or None
+        max_windows = None if max_steps is None else int(math.ceil(max_steps / self.ccfg.window))
+
+        def more():
+            return (scheme.t + 0.5 * scheme.window_dt <= scene.t_end
+                    and (max_windows is None or self.time_loop.n < max_windows))
+
+        def describe(_loop, rep):
+            return f"{rep.iterations} it, |u|max {rep.max_displacement:.2e} m"
+        return TimeLoop(self.solver, self.fout, advance=self.advance, more=more,
+                        t_end=scene.t_end, label=f"{self.wf.name} [{self.ccfg.scheme}]",
+                        progress=ocfg.progress, progress_every=10, describe=describe,
+                        sample_every=ocfg.sample_every, snapshot_dt=ocfg.snapshot_dt,
+                        checkpoint_every=ocfg.checkpoint_every, on_checkpoint=self.checkpoint,
+                        resume=resume, faults=faults, snapshot_tag=self.wf.name)
 
     def on_window(self, sch, rep) -> None:
         """After each accepted window: the free end, the interface's peaks, the watch points,
@@ -196,90 +218,31 @@ class CoupledRun:
 
     def loop(self) -> None:
         """Window by window to t_end (or max_steps); a fault sets the status and the error."""
-        from coupling.protocol import CouplingError
-        from coupling.transport import PeerError
-        from fluid.progress import Progress
-        from fluid.run import io_error, stop_reason
-        from fluid.solver import FluidDivergence
-        from structure.config import StructureDivergence
-        scene, solver, scheme = self.sections["scene"], self.solver, self.scheme
-        max_steps = scene.max_steps or None
-        max_windows = None if max_steps is None else int(math.ceil(max_steps / self.ccfg.window))
-        bar = Progress(scene.t_end, f"{self.wf.name} [{self.ccfg.scheme}]", enabled=self.ocfg.progress)
-        self.steps0, self.t_first, self.timings0 = solver.step_count, None, None
-        self.solid_s0, self.steps_first, self.last_good = 0.0, 0, None
-        try:
-            while (scheme.t + 0.5 * scheme.window_dt <= scene.t_end
-                   and (max_windows is None or self.n_win < max_windows)):
-                self.window(bar)
-        except FluidDivergence as e:
-            self.status, self.error = "diverged", f"fluid: {e}" + _unconverged_note(scheme)
-        except StructureDivergence as e:
-            self.status, self.error = "diverged", f"structure: {e}" + _unconverged_note(scheme)
-        except PeerError as e:
-            self.status, self.error = "peer-failed", str(e)
-        except CouplingError as e:
-            self.status, self.error = "coupling-failed", str(e)
-        except OSError as e:             # the outputs could not be written (a full disk, ...)
-            self.status, self.error = "io-error", io_error(e)
-        except KeyboardInterrupt as e:
-            self.status, self.error = stop_reason(e)
-        except Exception as e:           # anything else: say what, keep what was computed
-            traceback.print_exc()
-            self.status, self.error = "failed", f"{type(e).__name__}: {e}"
-        finally:
-            bar.close()
-        self.t_loop_end = time.perf_counter()
+        self.solid_s0 = None
+        self.status, self.error = self.time_loop.run()
 
-    def window(self, bar) -> None:
-        """One coupling window, then its samples, snapshot and checkpoint when they are due."""
-        solver, ocfg = self.solver, self.ocfg
-        self.last_good = (solver.t, solver.x.copy(), solver.v.copy(), solver.p.copy(),
-                          solver.kind.copy())
-        tw = time.perf_counter()
+    def advance(self):
+        """One coupling window (the loop's unit); the structure's clock read after the first."""
         rep = self.scheme.advance()
-        self.n_win += 1
-        if self.t_first is None:                  # the first window (JIT) is not timed
-            self.t_first = time.perf_counter()
-            self.first_s = self.t_first - tw
-            self.timings0 = dict(solver.timings)
+        if self.solid_s0 is None:
             self.solid_s0 = self.timed.seconds if self.timed else 0.0
-            self.steps_first = solver.step_count - self.steps0
-        if self.n_win % ocfg.sample_every == 0:
-            self.fout.sample()
-        if solver.t >= self.next_snap - 1e-9:
-            self.fout.snapshot(self.wf.name)
-            self.next_snap += ocfg.snapshot_dt
-        every = ocfg.checkpoint_every
-        if solver.t >= self.next_ck - 1e-9 * every:
-            if self.recorder is not None:
-                self.recorder.flush()
-            _write_checkpoint(self.out, solver, self.fp, self.scheme, self.solid, {
-                "n_win": self.n_win, "next_snap": self.next_snap, "state": dict(self.state),
-                "n_png": self.fout.n_png,
-                "loads_records": self.recorder.records if self.recorder is not None else None})
-            while self.next_ck <= solver.t + 1e-9 * every:
-                self.next_ck += every
-        if ocfg.progress and (self.n_win % 10 == 0):
-            bar.update(solver.t, f"{rep.iterations} it, |u|max {rep.max_displacement:.2e} m")
+        return rep
+
+    def checkpoint(self, loop: dict) -> None:
+        """The run's checkpoint, with the loop's place in it (``loop``: the TimeLoop's)."""
+        if self.recorder is not None:
+            self.recorder.flush()
+        _write_checkpoint(self.out, self.solver, self.fp, self.scheme, self.solid, {
+            "n_win": loop["n"], "next_snap": loop["next_snap"], "state": dict(self.state),
+            "n_png": self.fout.n_png,
+            "loads_records": self.recorder.records if self.recorder is not None else None})
 
     def close(self) -> None:
         """Flush and close everything computed: the last good particles of a stopped run, the
         series, the recorder, the structure (told to stop if the run failed), the plots."""
         from fluid.output import plot_series
-        from fluid.run import io_error
-        solver, fout, out, ocfg = self.solver, self.fout, self.out, self.ocfg
-        try:
-            if self.status != "completed" and self.last_good is not None and fout.writer is not None:
-                fout.writer.write(*self.last_good)
-            elif ocfg.snapshot_dt > 0 and fout.png:
-                fout.snapshot(f"{self.wf.name} final")
-            fout.close()
-            out.flush()
-        except OSError as e:
-            if self.status == "completed":
-                self.status, self.error = "io-error", io_error(e)
-            solver.warnings.append(f"flushing the outputs: {io_error(e)}")
+        self.status, self.error = self.time_loop.close()
+        self.out.flush()
         try:
             if self.recorder is not None:
                 self.recorder.close()
@@ -292,31 +255,27 @@ class CoupledRun:
                     self.timed.finalize()
             self.fp.finalize()
         except Exception as e:  # finalising must not lose the summary
-            solver.warnings.append(f"finalize: {type(e).__name__}: {e}")
+            self.solver.warnings.append(f"finalize: {type(e).__name__}: {e}")
+        self.time_loop.plots()
         try:
-            fout.plots()
-            if self.uses_solid and ocfg.png:
-                plot_series(out.path(Path(self.setup.tip_file).with_suffix(".png").name), self.tip_ts,
-                            ["ux", "uy"], "displacement [m]", f"{self.wf.name}: free-end displacement")
+            if self.uses_solid and self.ocfg.png:
+                plot_series(self.out.path(Path(self.setup.tip_file).with_suffix(".png").name),
+                            self.tip_ts, ["ux", "uy"], "displacement [m]",
+                            f"{self.wf.name}: free-end displacement")
         except Exception as e:
-            solver.warnings.append(f"plotting failed: {e}")
-        out.flush()
+            self.solver.warnings.append(f"plotting failed: {e}")
+        self.out.flush()
 
     def timings(self) -> dict:
         """Steps, wall times and the phases' ms per step after the first window."""
-        from fluid.solver import PHASES
-        solver = self.solver
-        steps = solver.step_count - self.steps0
-        timed_steps = steps - self.steps_first
-        loop_wall = (self.t_loop_end - self.t_first) if self.t_first else 0.0
-        phases = {}
-        if self.timings0 is not None and timed_steps > 0:
-            phases = {p: 1e3 * (solver.timings[p] - self.timings0[p]) / timed_steps for p in PHASES}
-            phases["structure"] = 1e3 * ((self.timed.seconds if self.timed else 0.0)
-                                         - self.solid_s0) / timed_steps
+        t = self.time_loop.timing()
+        timed_steps, loop_wall, phases = t["timed_steps"], t["loop_wall_s"], t["phases"]
+        if phases:
+            solid_s = (self.timed.seconds if self.timed else 0.0) - (self.solid_s0 or 0.0)
+            phases["structure"] = 1e3 * solid_s / timed_steps
             phases["coupling_other"] = max(0.0, 1e3 * loop_wall / timed_steps - sum(phases.values()))
         return {"wall_time_s": time.perf_counter() - self.wall0,
-                "first_window_s": self.first_s if self.t_first else None,
+                "first_window_s": t["first_unit_s"],
                 "ms_per_step": (1e3 * loop_wall / timed_steps) if timed_steps > 0 else None,
                 "phases_ms_per_step": phases}
 
@@ -400,12 +359,8 @@ class CoupledRun:
                 summary["warnings"].append(f"{STRUCTURE_STATS}: {e}")
 
     def write_summary(self, summary: dict) -> dict:
-        try:
-            self.out.write_summary(summary)
-        except OSError as e:
-            summary["status"] = summary["status"] if summary["status"] != "completed" else "io-error"
-            print(f"error: summary.json could not be written: {e.strerror}; the time series up to "
-                  f"t = {self.solver.t:.6g} s are in {self.out.dir}", file=sys.stderr)
+        if not self.out.save_summary(summary, self.solver.t) and summary["status"] == "completed":
+            summary["status"] = "io-error"
         return summary
 
 

@@ -90,7 +90,8 @@ class Scene:
                                       f"tank_height]")
 
 
-DEFAULTS = {"scene": {}, "fluid": {"dx": 0.02, "dt": 2e-3}, "run": {"t_end": 1.0, "snapshot_dt": 0.1}}
+DEFAULTS = {"scene": {}, "fluid": {"dx": 0.02, "dt": 2e-3}, "run": {"t_end": 1.0},
+            "output": {"snapshot_dt": 0.1}}
 
 
 def build(scene: Scene, fcfg):

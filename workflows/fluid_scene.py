@@ -10,7 +10,6 @@ it before anything runs, writes ``config.toml``, runs, and writes ``summary.json
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
 from pathlib import Path
 from dataclasses import dataclass
@@ -18,7 +17,7 @@ from typing import Any, Optional
 
 from workflows.cli import add_common_args, apply_restart
 from workflows.config import ConfigError, apply_overrides, load_sections, merge, read_toml
-from workflows.output import RunOutput
+from workflows.output import OutputConfig, RunOutput
 
 
 @dataclass
@@ -34,48 +33,17 @@ class FluidSetup:
 
 @dataclass(frozen=True)
 class RunConfig:
-    t_end: float = 1.0
-    max_steps: Optional[int] = None
-    sample_every: int = 1
-    snapshot_dt: float = 0.1
-    progress: bool = True
-    checkpoint_every: float = 0.0   # s of flow between checkpoints (0: none; --checkpoint-every)
+    """The ``[run]`` section: how far the run goes. (Its other keys are ``[output]``'s:
+    :class:`workflows.output.OutputConfig`; earlier scene files' ``[run]`` spellings of them are
+    read as ``[output]``'s.)"""
+    t_end: float = 1.0             # s of flow
+    max_steps: Optional[int] = None   # steps of this invocation (none: no limit)
 
     def __post_init__(self):
-        if not self.checkpoint_every >= 0:
-            raise ConfigError(f"run.checkpoint_every = {self.checkpoint_every}: must be >= 0 (0: none)")
         if not self.t_end > 0:
             raise ConfigError(f"run.t_end = {self.t_end}: must be > 0")
         if self.max_steps is not None and self.max_steps < 0:
             raise ConfigError(f"run.max_steps = {self.max_steps}: must be >= 0")
-        if self.sample_every < 1:
-            raise ConfigError(f"run.sample_every = {self.sample_every}: must be >= 1")
-        if self.snapshot_dt < 0:
-            raise ConfigError(f"run.snapshot_dt = {self.snapshot_dt}: must be >= 0 (0: none)")
-
-
-@dataclass(frozen=True)
-class OutputConfig:
-    """The ``[output]`` section, with the keys of the coupled scenes' ``[output]``:
-    ``progress``, ``snapshot_dt`` [s of flow; 0: none], ``sample_every`` [steps] and
-    ``checkpoint_every`` [s of flow; 0: none], when set, take the place of ``[run]``'s (which
-    earlier scene files use; unset, ``[run]``'s apply)."""
-    snapshots: bool = True         # particles.h5 / particles.xdmf
-    png: bool = True               # a PNG per particle snapshot, and plots at the end
-    progress: Optional[bool] = None
-    snapshot_dt: Optional[float] = None
-    sample_every: Optional[int] = None
-    checkpoint_every: Optional[float] = None
-
-    RUN_KEYS = ("progress", "snapshot_dt", "sample_every", "checkpoint_every")
-
-    def apply_to(self, run: RunConfig) -> RunConfig:
-        """``run`` with this section's set keys in place of its own (validated as [run]'s)."""
-        given = {k: getattr(self, k) for k in self.RUN_KEYS if getattr(self, k) is not None}
-        try:
-            return dataclasses.replace(run, **given) if given else run
-        except ConfigError as e:
-            raise ConfigError(str(e).replace("run.", "output.", 1)) from None
 
 
 def resolve(argv, name, scene_cls, defaults: dict, presets: dict | None = None, extra_args=None,
@@ -94,11 +62,12 @@ def resolve(argv, name, scene_cls, defaults: dict, presets: dict | None = None, 
         extra_args(p)
     args = p.parse_args(argv)
     args.restart_checkpoint = apply_restart(p, args)
-    data = merge({}, defaults)
+    moved = OutputConfig.move_run_keys      # each source's [run] output keys, as [output]'s
+    data = merge({}, moved(defaults))
     if presets and args.preset:
-        data = merge(data, presets[args.preset])
+        data = merge(data, moved(presets[args.preset]))
     if args.config:
-        data = merge(data, read_toml(args.config))
+        data = merge(data, moved(read_toml(args.config)))
     flags = {}
     if args.dx is not None:
         flags.setdefault("fluid", {})["dx"] = args.dx
@@ -109,19 +78,17 @@ def resolve(argv, name, scene_cls, defaults: dict, presets: dict | None = None, 
         flags.setdefault("run", {})["t_end"] = args.t_end
     if args.max_steps is not None:
         flags.setdefault("run", {})["max_steps"] = args.max_steps
-    if args.no_progress:       # flags win over both [run] and [output]
+    if args.no_progress:
         flags.setdefault("output", {})["progress"] = False
     if args.fluid_method is not None:
         flags.setdefault("fluid", {})["method"] = args.fluid_method
     if args.checkpoint_every is not None:
         flags.setdefault("output", {})["checkpoint_every"] = args.checkpoint_every
     data = merge(data, flags)
-    apply_overrides(data, args.overrides)
+    data = merge(data, moved(apply_overrides({}, args.overrides)))
     data["fluid"] = apply_method(data.get("fluid"))
     schema = {"fluid": FluidConfig, "run": RunConfig, "scene": scene_cls, "output": OutputConfig}
-    sections = load_sections(schema, data)
-    sections["run"] = sections["output"].apply_to(sections["run"])
-    return args, sections
+    return args, load_sections(schema, data)
 
 
 def main_for(argv, name, scene_cls, build, defaults, finish=None, presets=None, doc=None):
@@ -143,7 +110,7 @@ def main_for(argv, name, scene_cls, build, defaults, finish=None, presets=None, 
         print(f"error: {e}", file=sys.stderr)
         return 2
     terminate_on_sigterm()
-    rc = sec["run"]
+    rc, oc = sec["run"], sec["output"]
     resume = None
     if ck is not None:                # continue: the series cut back, the solver restored
         for f in ("probes.csv", "force.csv", "front.csv"):
@@ -160,19 +127,15 @@ def main_for(argv, name, scene_cls, build, defaults, finish=None, presets=None, 
                                                   "fluid": s.checkpoint(),
                                                   "loop": dict(loop, n_png=outputs.n_png)})
     summary = run(solver, outputs, t_end=rc.t_end, max_steps=rc.max_steps,
-                  sample_every=rc.sample_every, snapshot_dt=rc.snapshot_dt or None,
-                  progress=rc.progress, label=name, checkpoint_every=rc.checkpoint_every,
+                  sample_every=oc.sample_every, snapshot_dt=oc.snapshot_dt or None,
+                  progress=oc.progress, label=name, checkpoint_every=oc.checkpoint_every,
                   on_checkpoint=on_checkpoint, resume=ck["loop"] if ck is not None else None)
     summary = dict(workflow=name, **summary)
     summary["restarted_from"] = ({"checkpoint": Path(args.restart_checkpoint).name, "t": ck["t"],
                                   "steps": ck["step"]} if ck is not None else None)
     if finish is not None and summary["steps"] > 0:
         summary.update(finish(summary, outputs, sec) or {})
-    try:
-        out.write_summary(summary)
-    except OSError as e:
-        print(f"error: summary.json could not be written: {e.strerror}; the time series up to "
-              f"t = {summary['t_end']:.6g} s are in {out.dir}", file=sys.stderr)
+    if not out.save_summary(summary, summary["t_end"]):
         return 1
     solver.finalize()
     if summary["status"] != "completed":

@@ -46,7 +46,8 @@ class Scene:
             raise ConfigError("scene.wall_height must be >= scene.depth")
 
 
-DEFAULTS = {"fluid": {"dx": 0.02, "dt": 2e-3}, "run": {"t_end": 1.5, "snapshot_dt": 0.5}}
+DEFAULTS = {"fluid": {"dx": 0.02, "dt": 2e-3}, "run": {"t_end": 1.5},
+            "output": {"snapshot_dt": 0.5}}
 
 
 def build(scene: Scene, fcfg):

@@ -14,14 +14,64 @@ import errno
 import json
 import math
 import os
+import sys
 import time
 from array import array
 from pathlib import Path
+from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from workflows.config import write_toml
+from workflows.config import ConfigError, write_toml
+
+
+@dataclass(frozen=True)
+class OutputConfig:
+    """The ``[output]`` section, the same keys in every scene. Units: ``snapshot_dt``,
+    ``xdmf_dt`` and ``checkpoint_every`` in s of flow; ``sample_every`` in loop units (fluid
+    steps in a fluid-only scene, coupling windows in a coupled one)."""
+    snapshots: bool = True         # particles.h5 / particles.xdmf
+    png: bool = True               # a PNG per particle snapshot, and plots at the end
+    progress: bool = True          # progress on the terminal (a line every 5 % in a log)
+    sample_every: int = 1          # loop units between samples of the series (>= 1)
+    snapshot_dt: float = 0.05      # s of flow between particle snapshots (0: none)
+    checkpoint_every: float = 0.0  # s of flow between checkpoints (0: none; --checkpoint-every)
+    xdmf_dt: float = 0.05          # s between structure.xdmf frames (0: first and last only;
+    #                                coupled scenes: a fluid-only scene has no structure)
+
+    #: the keys fluid-only scene files of earlier versions set in ``[run]``
+    RUN_KEYS = ("progress", "snapshot_dt", "sample_every", "checkpoint_every")
+
+    def __post_init__(self):
+        if not self.checkpoint_every >= 0:
+            raise ConfigError(f"output.checkpoint_every = {self.checkpoint_every}: must be >= 0 "
+                              f"(s of flow between checkpoints; 0: none)")
+        if self.sample_every < 1:
+            raise ConfigError(f"output.sample_every = {self.sample_every}: must be >= 1")
+        for k in ("snapshot_dt", "xdmf_dt"):
+            if not getattr(self, k) >= 0:
+                raise ConfigError(f"output.{k} = {getattr(self, k)}: must be >= 0 (0: off)")
+
+    @classmethod
+    def move_run_keys(cls, data: dict) -> dict:
+        """One source's ``{section: table}`` with the ``[run]`` keys of earlier scene files
+        moved into ``[output]`` (where ``[output]`` does not set them already); ``"none"``,
+        which earlier config.toml files wrote for an unset key, is dropped."""
+        run, out = data.get("run"), data.get("output")
+        if out is not None and not isinstance(out, dict) or run is not None and not isinstance(run, dict):
+            return data                      # not tables: load_sections says so
+        out = {k: v for k, v in (out or {}).items() if v != "none"}
+        run = dict(run or {})
+        for k in cls.RUN_KEYS:
+            if k in run:
+                out.setdefault(k, run.pop(k))
+        d = dict(data)
+        if out or "output" in data:
+            d["output"] = out
+        if "run" in data:
+            d["run"] = run
+        return d
 
 
 #: test hook: ``FSI_INJECT_WRITE_FAULT=N`` makes the N-th row written in this process fail as
@@ -248,6 +298,18 @@ class RunOutput:
     def write_summary(self, summary: Mapping[str, Any]) -> Path:
         return replace_atomically(self.path("summary.json"),
                                   json.dumps(_jsonable(summary), indent=2, sort_keys=False) + "\n")
+
+    def save_summary(self, summary: Mapping[str, Any], t: float) -> bool:
+        """Every scene's summary writer: ``summary.json``, or (a full disk, a read-only folder)
+        one error line saying where the series up to ``t`` [s] are. Returns whether it was
+        written."""
+        try:
+            self.write_summary(summary)
+            return True
+        except OSError as e:
+            print(f"error: summary.json could not be written: {e.strerror}; the time series up to "
+                  f"t = {t:.6g} s are in {self.dir}", file=sys.stderr)
+            return False
 
     def flush(self) -> None:
         for ts in self.series.values():
