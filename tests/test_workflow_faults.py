@@ -225,24 +225,25 @@ def test_fluid_scenes_take_the_coupled_scenes_output_keys(tmp_path):
     """progress, snapshot_dt, sample_every and checkpoint_every live in [output], as the coupled
     scenes spell them; earlier scene files' [run] spellings are read as [output]'s (a later
     source wins, whichever table it uses); a bad value names output.KEY."""
-    from workflows.fluid_scene import resolve
-    from workflows.dam_break import DEFAULTS, PRESETS, Scene
+    from workflows.cli import build_parser, resolve as resolve_args
+    from workflows.dam_break import PRESETS, WORKFLOW
     from workflows.output import OutputConfig
     from workflows.coupled_config import OutputConfig as Coupled
     assert Coupled is OutputConfig                                 # one [output] table
-    _, sec = resolve(["--preset", "lobovsky", "--set", "output.snapshot_dt=0.02",
-                      "--set", "output.progress=false", "--set", "output.sample_every=3"],
-                     "dam_break", Scene, DEFAULTS, PRESETS)
+
+    def resolve(argv):
+        return resolve_args(WORKFLOW, build_parser(WORKFLOW).parse_args(argv))
+    sec = resolve(["--preset", "lobovsky", "--set", "output.snapshot_dt=0.02",
+                   "--set", "output.progress=false", "--set", "output.sample_every=3"])
     o = sec["output"]
     assert (o.snapshot_dt, o.progress, o.sample_every) == (0.02, False, 3)
-    _, sec = resolve(["--preset", "lobovsky"], "dam_break", Scene, DEFAULTS, PRESETS)
+    sec = resolve(["--preset", "lobovsky"])
     assert sec["output"].snapshot_dt == PRESETS["lobovsky"]["output"]["snapshot_dt"]
-    _, sec = resolve(["--preset", "lobovsky", "--set", "run.snapshot_dt=0.03"], "dam_break",
-                     Scene, DEFAULTS, PRESETS)
+    sec = resolve(["--preset", "lobovsky", "--set", "run.snapshot_dt=0.03"])
     assert sec["output"].snapshot_dt == 0.03 and not hasattr(sec["run"], "snapshot_dt")
     old = tmp_path / "old.toml"       # an earlier version's config.toml: [run] keys, "none"s
     old.write_text('[run]\nt_end = 0.5\nsnapshot_dt = 0.125\n[output]\nsnapshot_dt = "none"\n')
-    _, sec = resolve(["--config", str(old)], "dam_break", Scene, DEFAULTS, PRESETS)
+    sec = resolve(["--config", str(old)])
     assert (sec["run"].t_end, sec["output"].snapshot_dt) == (0.5, 0.125)
     rc = dam_break.main(["--preset", "lobovsky", "--set", "output.snapshot_dt=-1",
                          "--output-dir", str(tmp_path / "bad")])

@@ -1,12 +1,13 @@
 """The command-line flags every workflow shares.
 
 ``--dx``, ``--t-end``, ``--dt``, ``--max-steps``, ``--output-dir``, ``--config FILE`` and
-``--set section.key=value`` (repeatable). A workflow adds its own flags and maps the common ones
-onto its config sections in :func:`scene_overrides`.
+``--set section.key=value`` (repeatable). :func:`build_parser` adds a scene's own flags and
+:func:`resolve` reads its sections from its sources in order.
 """
 from __future__ import annotations
 
 import argparse
+import dataclasses
 
 
 def add_common_args(p: argparse.ArgumentParser, *, default_output: str,
@@ -59,3 +60,108 @@ def apply_restart(p: argparse.ArgumentParser, args, hidden=("role", "mesh_file",
         raise ConfigError(f"--restart {d}: no checkpoint there (write them with --checkpoint-every T)")
     args.config, args.output_dir = str(d / "config.toml"), str(d)
     return ck
+
+
+# --- the command line and the resolved sections of every scene --------------------------------
+
+def build_parser(wf) -> argparse.ArgumentParser:
+    """The flags of the scene ``wf`` (a :class:`workflows.scene.Workflow`): the common ones,
+    ``--no-progress``, ``--preset`` where it has presets, the coupling's where it has a
+    structure."""
+    from workflows.scene import CLI_COUPLING
+    p = argparse.ArgumentParser(prog=wf.prog or f"python -m {wf.module}", description=wf.doc,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_common_args(p, default_output=f"results/{wf.name}")
+    if wf.presets:
+        p.add_argument("--preset", choices=sorted(wf.presets), default=None,
+                       help="a named scene preset (TOML under workflows/scenes/)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar "
+                   "(output.progress = false)")
+    if not wf.structure:
+        return p
+    p.add_argument("--coupling", choices=CLI_COUPLING, default=None,
+                   help=f"coupling scheme (default {wf.default_coupling})")
+    p.add_argument("--mesh", default=None, metavar="FILE",
+                   help="structure mesh (gmsh .msh with 'clamped' and 'interface' groups)")
+    p.add_argument("--transport", choices=("inprocess", "mpi"), default=None,
+                   help="run fluid and structure in one process or as MPI processes")
+    p.add_argument("--solid-ranks", dest="solid_ranks", type=int, default=None,
+                   help="MPI ranks of the structure process (--transport mpi)")
+    if wf.replay:
+        p.add_argument("--replay", default=None, metavar="LOADS.h5",
+                       help="re-run only the structure from recorded loads (a one-way run's loads.h5)")
+    p.add_argument("--role", choices=("fluid", "solid"), default=None, help=argparse.SUPPRESS)
+    p.add_argument("--mesh-file", dest="mesh_file", default=None, help=argparse.SUPPRESS)
+    p.add_argument("--restart-from", dest="restart_from", default=None, help=argparse.SUPPRESS)
+    return p
+
+
+def _flag_values(wf, args) -> dict:
+    """The flags given, as ``{section: {key: value}}``: how far the run goes in ``[run]`` (a
+    fluid-only scene) or ``[scene]`` (a coupled one)."""
+    from coupling.config import scheme_from_cli
+    reach = "scene" if wf.structure else "run"
+    flags: dict = {}
+    pairs = [(args.dx, "fluid", "dx"), (args.dt, "fluid", "dt"), (args.t_end, reach, "t_end"),
+             (args.max_steps, reach, "max_steps"), (args.fluid_method, "fluid", "method"),
+             (args.checkpoint_every, "output", "checkpoint_every"),
+             (False if args.no_progress else None, "output", "progress")]
+    if wf.structure:
+        pairs += [(args.mesh, "scene", "mesh"), (args.transport, "coupling", "transport"),
+                  (args.solid_ranks, "coupling", "solid_ranks"),
+                  (scheme_from_cli(args.coupling) if args.coupling else None, "coupling", "scheme")]
+    for value, sec, key in pairs:
+        if value is not None:
+            flags.setdefault(sec, {})[key] = value
+    if args.dt is not None:      # --dt X is a fixed step X (--set fluid.dt_mode=... can override)
+        flags["fluid"]["dt_mode"] = "fixed"
+    return flags
+
+
+def resolve(wf, args) -> dict:
+    """The scene's sections, ``{section: dataclass}``, from its sources in order (each one
+    overriding the last): the defaults or the preset, ``--config FILE``, the flags, ``--set
+    section.key=value``. Every error is a ConfigError, before anything runs."""
+    from coupling.config import CouplingConfig, normalise_keys, scheme_from_cli
+    from fluid.config import FluidConfig, apply_method
+    from structure.config import StructureConfig
+    from workflows.config import ConfigError, apply_overrides, load_sections, merge, read_toml
+    from workflows.output import OutputConfig
+    from workflows.scene import RunConfig
+
+    def norm(d: dict) -> dict:       # one source, in the current spelling
+        if not wf.structure:
+            return OutputConfig.move_run_keys(d)
+        if isinstance(d.get("coupling"), dict):
+            d["coupling"] = normalise_keys(d["coupling"])
+        return d
+    if wf.structure:
+        sources = [read_toml(wf.preset)]
+    else:
+        sources = [wf.defaults] + ([wf.presets[args.preset]] if getattr(args, "preset", None) else [])
+    if args.config:
+        sources.append(read_toml(args.config))
+    data: dict = {}
+    for src in sources:
+        data = merge(data, norm(src))
+    if wf.structure:
+        for sec in ("scene", "fluid", "structure", "coupling", "output"):
+            data.setdefault(sec, {})
+            if not isinstance(data[sec], dict):
+                raise ConfigError(f"[{sec}] must be a table")
+        data["coupling"].setdefault("scheme", scheme_from_cli(wf.default_coupling))
+    data = merge(data, _flag_values(wf, args))
+    data = merge(data, norm(apply_overrides({}, args.overrides)))
+    data["fluid"] = apply_method(data.get("fluid"))
+    if not wf.structure:
+        return load_sections({"fluid": FluidConfig, "run": RunConfig, "scene": wf.scene_cls,
+                              "output": OutputConfig}, data)
+    data["coupling"] = normalise_keys(data.get("coupling"))
+    s = load_sections({"scene": wf.scene_cls, "fluid": FluidConfig, "structure": StructureConfig,
+                       "coupling": CouplingConfig, "output": OutputConfig}, data)
+    if s["fluid"].dim != 2:
+        raise ConfigError(f"fluid.dim = {s['fluid'].dim}: the {wf.name} scene is 2-D")
+    if not s["fluid"].expected_speed > 0:   # divergence detection on the scene's speed scale
+        s["fluid"] = dataclasses.replace(s["fluid"],
+                                         expected_speed=wf.speed_scale(s["scene"], s["fluid"]))
+    return s

@@ -1,15 +1,18 @@
-"""The entry point of the coupled (FSI) scene workflows (:func:`main`), and the names a scene uses.
+"""The coupled (FSI) scenes' part of the one runner (:mod:`workflows.runner`), and the names a
+scene uses.
 
-A coupled workflow (``workflows.elastic_gate``, ``workflows.sabo_dam``) supplies a
-:class:`Workflow`: its preset TOML (``workflows/scenes/<name>.toml``), the dataclass of its
-``[scene]`` section and a ``setup(sections)`` function that builds the particle scene and says
-where the structure is (:class:`SceneSetup`). The machinery, a module a concern:
+A coupled scene (``workflows.elastic_gate``, ``workflows.sabo_dam``) supplies a
+:class:`Workflow` (:mod:`workflows.scene`): its preset TOML (``workflows/scenes/<name>.toml``),
+the dataclass of its ``[scene]`` section and a ``setup(sections)`` function that builds the
+particle scene and says where the structure is (:class:`SceneSetup`). The machinery, a module a
+concern:
 
-* **config** (``workflows.coupled_config``): preset TOML <- ``--config FILE`` <- CLI flags <- ``--set section.key=value``, read
-  into ``[scene]``, ``[fluid]`` (:class:`fluid.config.FluidConfig`), ``[structure]``
-  (:class:`structure.config.StructureConfig`), ``[coupling]`` (:class:`coupling.CouplingConfig`)
-  and ``[output]`` (:class:`OutputConfig`); every error is raised before anything runs; the
-  resolved config is written as ``config.toml`` in the output folder.
+* **config** (:func:`workflows.cli.resolve`): preset TOML <- ``--config FILE`` <- CLI flags <-
+  ``--set section.key=value``, read into ``[scene]``, ``[fluid]``
+  (:class:`fluid.config.FluidConfig`), ``[structure]`` (:class:`structure.config.StructureConfig`),
+  ``[coupling]`` (:class:`coupling.CouplingConfig`) and ``[output]`` (:class:`OutputConfig`);
+  every error is raised before anything runs (:func:`check_inputs`); the resolved config is
+  written as ``config.toml`` in the output folder.
 * **the loop** (``workflows.coupled_loop.run_fluid_side``): the coupling scheme (``none | one-way |
   serial-explicit | serial-implicit``) window by window, with a tqdm progress bar, sampling the
   fluid (``probes.csv``, ``force.csv``), the structure's free end (``<tip>.csv``: ``t, ux, uy``),
@@ -37,18 +40,18 @@ the free end, the watch points) ``workflows.interface``, offline replay ``workfl
 """
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
-from workflows.config import ConfigError
+from workflows.cli import build_parser, resolve  # noqa: F401 (the coupled scenes' names)
 from workflows.coupled_config import (CLI_COUPLING, EXIT_FAILED, EXIT_INPUT, EXIT_OK,  # noqa: F401
                                       InputError, OutputConfig, SceneSetup, Workflow,
-                                      added_mass_ratio, build_parser, check_coupling, resolve)
-from workflows.coupled_loop import print_summary, run_fluid_side  # noqa: F401
+                                      added_mass_ratio, check_coupling)
+from workflows.coupled_loop import run_fluid_side
 from workflows.interface import FreeEnd, boundary_body, tip_index  # noqa: F401
-from workflows.mpi_launch import child, launch
+from workflows.mpi_launch import launch
 from workflows.output import RunOutput
 from workflows.replay import run_replay
+from workflows.runner import print_summary  # noqa: F401
 from workflows.solid_side import WritingSolid, make_solid_participant  # noqa: F401
 from workflows.verdict import verdict  # noqa: F401
 
@@ -62,67 +65,63 @@ def _mesh_for(sections: dict, setup: SceneSetup, out_dir: Path, given: str | Non
     return setup.build_mesh(out_dir / setup.mesh_name)
 
 
-def main(wf: Workflow, argv=None) -> int:
-    from fluid.run import terminate_on_sigterm
-    from workflows.cli import apply_restart
-    parser = build_parser(wf)
-    args = parser.parse_args(argv)
-    terminate_on_sigterm()
-    if args.role:
-        return child(wf, args)
-    from structure.mesh import MeshError, check_mesh
+def check_inputs(wf: Workflow, sections: dict, setup: SceneSetup, args, restart) -> None:
+    """The coupled scene's input errors (InputError), before anything runs: a coupling its
+    added-mass ratio rules out, a replay file that is not one, a mesh of the wrong dimension."""
+    from structure.mesh import check_mesh
+    ccfg = sections["coupling"]
+    replay = getattr(args, "replay", None)
+    check_coupling(sections, setup)
+    if replay and not Path(replay).is_file():
+        raise InputError(f"--replay: load file not found: {replay}")
+    if replay:
+        from coupling.loads import LoadReplay
+        from coupling.protocol import CouplingError
+        try:
+            LoadReplay(replay).close()         # an HDF5 file of recorded loads?
+        except CouplingError as e:
+            raise InputError(str(e)) from None
+    if replay and ccfg.transport == "mpi":
+        raise InputError("--replay runs only the structure, in this process: drop --transport mpi")
+    if sections["scene"].mesh and (ccfg.scheme != "none" or replay):
+        info = check_mesh(sections["scene"].mesh)   # missing file, tags: before anything
+        if info["tdim"] != sections["fluid"].dim:
+            raise InputError(
+                f"scene.mesh = {sections['scene'].mesh}: a {info['tdim']}-D mesh, but the "
+                f"{wf.name} scene is {sections['fluid'].dim}-D (its fluid and the mapping of "
+                f"the wetted face are): give it a {sections['fluid'].dim}-D mesh, e.g. "
+                f"python -m meshes.build {setup.mesh_name.removesuffix('.msh')} --out FILE.msh")
+    if restart is not None and replay:
+        raise InputError("--restart continues a coupled run; a replay is rerun from the start")
+
+
+def run_checked(wf: Workflow, sections: dict, setup: SceneSetup, args, restart):
+    """The checked coupled scene: the replay, the MPI launch (its exit code) or the run in
+    this process (its summary)."""
+    ccfg = sections["coupling"]
+    replay = getattr(args, "replay", None)
+    needs_solid = ccfg.scheme != "none" or replay
+    out = RunOutput(Path(args.output_dir))
+    if restart is None:
+        out.write_config(sections, f"resolved configuration of this {wf.name} run "
+                                   f"(python -m {wf.module} --config config.toml repeats it)")
+    mesh_file = _mesh_for(sections, setup, out.dir) if needs_solid else None
+    if replay:
+        return run_replay(wf, sections, setup, out, mesh_file, Path(replay))
+    if ccfg.transport == "mpi" and needs_solid:
+        return launch(wf, sections, out, mesh_file, restart)
+    from fluid.solver import SPHSolver
+    solver = SPHSolver(sections["fluid"], setup.particles)
+    solid = make_solid_participant(sections, mesh_file, out.dir) if needs_solid else None
     try:
-        restart = apply_restart(parser, args)
-        out_dir = Path(args.output_dir)
-        sections = resolve(wf, args)
-        setup = wf.setup(sections)
-        ccfg = sections["coupling"]
-        replay = getattr(args, "replay", None)
-        needs_solid = ccfg.scheme != "none" or replay
-        check_coupling(sections, setup)
-        if replay and not Path(replay).is_file():
-            raise InputError(f"--replay: load file not found: {replay}")
-        if replay:
-            from coupling.loads import LoadReplay
-            from coupling.protocol import CouplingError
-            try:
-                LoadReplay(replay).close()         # an HDF5 file of recorded loads?
-            except CouplingError as e:
-                raise InputError(str(e)) from None
-        if replay and ccfg.transport == "mpi":
-            raise InputError("--replay runs only the structure, in this process: drop --transport mpi")
-        if sections["scene"].mesh and needs_solid:
-            info = check_mesh(sections["scene"].mesh)   # missing file, tags: before anything
-            if info["tdim"] != sections["fluid"].dim:
-                raise InputError(
-                    f"scene.mesh = {sections['scene'].mesh}: a {info['tdim']}-D mesh, but the "
-                    f"{wf.name} scene is {sections['fluid'].dim}-D (its fluid and the mapping of "
-                    f"the wetted face are): give it a {sections['fluid'].dim}-D mesh, e.g. "
-                    f"python -m meshes.build {setup.mesh_name.removesuffix('.msh')} --out FILE.msh")
-        if restart is not None and replay:
-            raise InputError("--restart continues a coupled run; a replay is rerun from the start")
-        out = RunOutput(out_dir)
-        if restart is None:
-            out.write_config(sections, f"resolved configuration of this {wf.name} run "
-                                       f"(python -m {wf.module} --config config.toml repeats it)")
-        mesh_file = _mesh_for(sections, setup, out.dir) if needs_solid else None
-        if replay:
-            summary = run_replay(wf, sections, setup, out, mesh_file, Path(replay))
-        elif ccfg.transport == "mpi" and needs_solid:
-            return launch(wf, sections, out, mesh_file, restart)
-        else:
-            from fluid.solver import SPHSolver
-            solver = SPHSolver(sections["fluid"], setup.particles)
-            solid = make_solid_participant(sections, mesh_file, out.dir) if needs_solid else None
-            try:
-                summary = run_fluid_side(wf, sections, setup, out, solid, solver=solver,
-                                         restart=restart)
-            except InputError:
-                if solid is not None:
-                    solid.solver.finalize()
-                raise
-    except (ConfigError, MeshError, InputError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return EXIT_INPUT
-    print_summary(summary, out_dir)
-    return EXIT_OK if summary.get("status") == "completed" else EXIT_FAILED
+        return run_fluid_side(wf, sections, setup, out, solid, solver=solver, restart=restart)
+    except InputError:
+        if solid is not None:
+            solid.solver.finalize()
+        raise
+
+
+def main(wf: Workflow, argv=None) -> int:
+    """The coupled scene ``wf`` on the one runner (:func:`workflows.runner.main`)."""
+    from workflows.runner import main as run_scene
+    return run_scene(wf, argv)

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import sys
 import time
 import warnings
 from pathlib import Path
@@ -12,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from fluid import signals
-from workflows.coupled_config import InputError, SceneSetup, Workflow
+from workflows.scene import InputError, SceneSetup, Workflow
 from workflows.interface import FreeEnd, TIP_COLUMNS, TIP_COMMENT, tip_index, watch_points
 from workflows.output import RunOutput
 from workflows.solid_side import STRUCTURE_STATS, TimedSolid, WritingSolid
@@ -398,18 +397,3 @@ def load_statistics(fout) -> dict:
         "force_noise_rms": signals.noise_rms(F[:, 0], Fm) if len(F) > 2 else None,
         "force_change_rms": force_change_rms, "force_mean": force_mean,
     }
-
-
-def print_summary(s: dict, out_dir) -> None:
-    keys = ("status", "steps", "t_end", "particles", "wall_time_s", "ms_per_step", "peak_force",
-            "peak_gauge_pressure", "peak_displacement", "coupling_iterations_mean")
-    for k in keys:
-        v = s.get(k)
-        if v is not None:
-            print(f"{k:26s} {v:.6g}" if isinstance(v, (int, float)) else f"{k:26s} {v}")
-    v = s.get("one_way_verdict")
-    if isinstance(v, dict):
-        print(f"{'one_way_verdict':26s} {v.get('text')}")
-    if s.get("error"):
-        print(f"error: {s['error']}", file=sys.stderr)
-    print(f"outputs in {out_dir}")

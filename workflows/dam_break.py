@@ -35,7 +35,8 @@ import numpy as np
 from fluid.geometry import SceneBuilder
 from workflows import pressure_records
 from workflows.config import ConfigError
-from workflows.fluid_scene import FluidSetup, main_for
+from workflows import runner
+from workflows.scene import FluidSetup, Workflow
 
 SCENES = Path(__file__).with_name("scenes")
 PRESETS = {p.stem: tomllib.loads(p.read_text()) for p in SCENES.glob("*.toml")
@@ -191,8 +192,13 @@ def _plot_front(outputs, a, with_reference=True):
     plt.close(fig)
 
 
+WORKFLOW = Workflow(name="dam_break", module="workflows.dam_break", doc=__doc__, scene_cls=Scene,
+                    setup=lambda sections: build(sections["scene"], sections["fluid"]),
+                    structure=False, finish=finish, defaults=DEFAULTS, presets=PRESETS)
+
+
 def main(argv=None):
-    return main_for(argv, "dam_break", Scene, build, DEFAULTS, finish, presets=PRESETS, doc=__doc__)
+    return runner.main(WORKFLOW, argv)
 
 
 if __name__ == "__main__":

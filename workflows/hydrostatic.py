@@ -29,7 +29,8 @@ import numpy as np
 
 from fluid.geometry import FLUID, SceneBuilder
 from workflows.config import ConfigError
-from workflows.fluid_scene import FluidSetup, main_for
+from workflows import runner
+from workflows.scene import FluidSetup, Workflow
 
 
 @dataclass(frozen=True)
@@ -84,8 +85,13 @@ def finish(summary, outputs, sec):
     )
 
 
+WORKFLOW = Workflow(name="hydrostatic", module="workflows.hydrostatic", doc=__doc__, scene_cls=Scene,
+                    setup=lambda sections: build(sections["scene"], sections["fluid"]),
+                    structure=False, finish=finish, defaults=DEFAULTS)
+
+
 def main(argv=None):
-    return main_for(argv, "hydrostatic", Scene, build, DEFAULTS, finish, doc=__doc__)
+    return runner.main(WORKFLOW, argv)
 
 
 if __name__ == "__main__":

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from workflows.coupled_config import InputError
+from workflows.scene import InputError
 
 
 def boundary_body(builder, name: str, face_x: float, y0: float, length: float, columns: int,

@@ -9,9 +9,11 @@ import time
 import traceback
 from pathlib import Path
 
-from workflows.coupled_config import EXIT_FAILED, EXIT_INPUT, EXIT_OK, InputError, Workflow, resolve
-from workflows.coupled_loop import print_summary, run_fluid_side
+from workflows.cli import resolve
+from workflows.coupled_loop import run_fluid_side
 from workflows.output import RunOutput
+from workflows.runner import print_summary
+from workflows.scene import EXIT_FAILED, EXIT_INPUT, EXIT_OK, InputError, Workflow
 from workflows.solid_side import make_solid_participant
 
 TAG_READY = 21          # solid root -> fluid: "solver built" (or the error) before serving

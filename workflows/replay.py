@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from workflows.coupled_config import InputError, SceneSetup, Workflow
+from workflows.scene import InputError, SceneSetup, Workflow
 from workflows.interface import FreeEnd, TIP_COLUMNS, TIP_COMMENT, watch_points
 from workflows.output import RunOutput
 from workflows.solid_side import WritingSolid
