@@ -1,5 +1,5 @@
-"""Coupling schemes: fluid-only, one-way, serial-explicit and serial-implicit (Aitken, IQN-ILS,
-IQN-IMVJ).
+"""Coupling schemes: fluid-only, one-way, serial-explicit and serial-implicit (its accelerations,
+Aitken, IQN-ILS, IQN-IMVJ, and their fallback chain: :mod:`coupling.acceleration`).
 
 One call of :meth:`Scheme.advance` is one coupling window of ``window`` fluid steps (the
 structure sub-cycled ``subcycle`` times). Per window, as in preCICE::
@@ -35,6 +35,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from . import acceleration
 from .config import CouplingConfig
 from .mapping import NearestSurfaceMap
 from .protocol import CouplingError
@@ -64,9 +65,6 @@ class StepReport:
     remapped: bool
     wall_s: float
 
-
-#: the quasi-Newton accelerations (secant pairs kept, IQN-ILS's Aitken fallback)
-QUASI_NEWTON = ("iqn-ils", "iqn-imvj")
 
 #: ``convergence_measure = "increment"``: |u - u_n| floored at this fraction of |u|
 INCREMENT_FLOOR = 1e-3
@@ -402,47 +400,27 @@ class SerialImplicit(Scheme):
     The first guess of a window extrapolates the accepted displacements (``extrapolation_order``:
     0 the last one; 1 moved on by the last window's increment, preCICE's first order; 2, the
     default, quadratic: the rate of the last two windows' increments and its change, all scaled
-    to the window's dt), and Aitken's first omega is the last window's final one
-    (``aitken_carry``; Kuettler & Wall 2008).
+    to the window's dt).
 
-    Accelerations, on the fixed point u = H(x) (x the displacement guess, H one fluid + solid
-    solve, r = H(x) - x):
-
-    - ``constant``: x <- x + omega0 r;  ``none``: omega0 = 1;
-    - ``aitken``: omega_k = -omega_{k-1} r_{k-1}.(r_k - r_{k-1}) / |r_k - r_{k-1}|^2;
-    - ``iqn-ils`` (Degroote et al. 2009, preCICE's IQN-ILS): the secant pairs
-      V = [r_k - r_{k-1}, ...], W = [H(x_k) - H(x_{k-1}), ...] of this window and of the last
-      ``time_windows_reused`` windows give the least-squares alpha = argmin |V alpha + r_k| and
-      x <- H(x_k) + W alpha (the first iteration of the first window: constant omega0). With
-      ``wall_velocity = "structure"`` the wall velocity follows the guess by Newmark's rule
-      v = 2 (u - u_n)/dt - v_n and the first guess is u_n + dt v_n. A residual above the one
-      before, from the window's third on, hands the rest of the window to Aitken from omega0
-      (``iqn_fallbacks``); the secant pairs of those iterations are kept.
-    - ``iqn-imvj`` (preCICE's IQN-IMVJ, Lindner et al. 2015): the inverse Jacobian J of the
-      map r -> H is carried whole from window to window instead of as secant columns:
-      x <- H(x_k) - J_prev r_k + (W - J_prev V) alpha, alpha = argmin |V alpha + r_k| with this
-      window's pairs alone, and at the window's end J_prev <- J_prev + (W - J_prev V) V^+. A
-      window whose IMVJ step raises the residual (from its third on; ``imvj_restarts``) or that
-      does not converge drops J and goes on with IQN-ILS and its reused windows, which also
-      serve the windows until J is rebuilt (J is updated only by windows that converged
-      without a rise); a second rise hands to Aitken. J lives on the structure's interface
-      nodes and is kept through re-maps; a J rebuilt from zero takes an unrelaxed step in the
-      directions its first window's secants did not explore. J is a dense (m dim)^2 matrix,
-      allowed up to ``IMVJ_MAX_DOFS`` interface unknowns.
-    - every quasi-Newton step is bounded (``QN_STEP_LIMIT``, ``_bounded_qn``).
-    The library default stays ``aitken``; the gate takes ``iqn-imvj``, the sabo scene ``iqn-ils``.
+    The next guess of each iteration is the acceleration's (``acceleration``, on the fixed point
+    u = H(x): x the displacement guess, H one fluid + solid solve, r = H(x) - x): constant
+    relaxation, Aitken, IQN-ILS or IQN-IMVJ, each a class of :mod:`coupling.acceleration`, and
+    the chain IQN-IMVJ -> IQN-ILS -> Aitken they fall back along (``FALLBACK``) when a step
+    raises the residual or is longer than ``QN_STEP_LIMIT`` |r| (``iqn_fallbacks``,
+    ``imvj_restarts``, ``qn_step_rejects``). With a quasi-Newton acceleration H must be a
+    function of x alone: the wall's velocity follows the guess by Newmark's rule
+    v = 2 (x - u_n)/dt - v_n, and with ``wall_velocity = "structure"`` the first guess is
+    u_n + dt v_n. IQN-IMVJ's dense Jacobian is allowed up to ``IMVJ_MAX_DOFS`` interface
+    unknowns. The library default stays ``aitken``; the gate takes ``iqn-imvj``, the sabo scene
+    ``iqn-ils``.
     """
 
     name = "serial-implicit"
     two_way = True
-    iqn_filter = 1e-3     # IQN-ILS: drop secants whose QR diagonal is below this fraction
     IMVJ_MAX_DOFS = 6000  # IQN-IMVJ's dense Jacobian: 6000^2 doubles = 288 MB
-    # a quasi-Newton step may move the guess from H(x_k) by at most this many |r_k|: for an
-    # added-mass interface (H's Jacobian -lambda, lambda > 0) the exact step moves it by
-    # lambda/(1 + lambda) |r_k| < |r_k|; a longer one is the secant model extrapolating from
-    # secants that do not describe this window (noisy ones from a start at rest), and is
-    # rejected: IMVJ drops its Jacobian, IQN-ILS hands the window to Aitken
-    QN_STEP_LIMIT = 3.0
+    # (coupling.acceleration's, named here as before: the secant filter, the step bound)
+    iqn_filter = acceleration.IQN_FILTER
+    QN_STEP_LIMIT = acceleration.QN_STEP_LIMIT
 
     def __init__(self, *a, **kw):
         super().__init__(*a, **kw)
@@ -452,153 +430,71 @@ class SerialImplicit(Scheme):
                 f"Jacobian of the interface ({self.u.shape[0]} nodes x {self.dim}), above its "
                 f"limit of {self.IMVJ_MAX_DOFS} unknowns: use \"iqn-ils\" for this mesh")
         self.iteration_log: list[list[float]] = []   # residuals per window
-        self._iqn_history: list[tuple[list, list]] = []   # (V columns, W columns) per window
+        self.acceleration = acceleration.Chain(self.cfg)   # the next guesses and their memory
         self._du_last, self._dt_last = None, None     # the last window's increment (extrapolation)
         self._du_prev, self._dt_prev = None, None     # the one before (second order)
-        self._omega_last = None                       # the last window's final Aitken omega
-        self.iqn_fallbacks = 0                        # IQN-ILS windows finished by Aitken
-        self._imvj_J = None                           # IQN-IMVJ: the last window's inverse Jacobian
-        self.imvj_restarts = 0                        # IQN-IMVJ windows finished by IQN-ILS
-        self.qn_step_rejects = 0                      # quasi-Newton steps past QN_STEP_LIMIT
+
+    iqn_fallbacks = property(lambda self: self.acceleration.counters()["iqn_fallbacks"],
+                             doc="IQN-ILS windows finished by Aitken")
+    imvj_restarts = property(lambda self: self.acceleration.counters()["imvj_restarts"],
+                             doc="IQN-IMVJ windows that dropped their Jacobian")
+    qn_step_rejects = property(lambda self: self.acceleration.counters()["qn_step_rejects"],
+                               doc="quasi-Newton steps past QN_STEP_LIMIT")
 
     CHECKPOINT = Scheme.CHECKPOINT + (
-        "iteration_log", "_iqn_history", "_du_last", "_dt_last", "_du_prev", "_dt_prev",
-        "_omega_last", "iqn_fallbacks", "_imvj_J", "imvj_restarts", "qn_step_rejects")
+        "iteration_log", "_du_last", "_dt_last", "_du_prev", "_dt_prev")
 
     def checkpoint(self) -> dict:
         d = super().checkpoint()
-        d["_iqn_dt"] = getattr(self, "_iqn_dt", None)
+        d["acceleration"] = self.acceleration.checkpoint()
         return d
 
     def restore(self, d: dict) -> None:
         d = dict(d)
-        iqn_dt = d.pop("_iqn_dt", None)
+        acc = d.pop("acceleration", None)
+        if acc is None:       # a checkpoint with the accelerations' state among the scheme's
+            acc = {k.lstrip("_"): d.pop(k) for k in list(d)
+                   if k.lstrip("_") in acceleration.Chain.STATE}
         super().restore(d)
-        if iqn_dt is not None:
-            self._iqn_dt = iqn_dt
+        self.acceleration.restore(acc)
 
     def summary(self):
         d = super().summary()
-        if self.cfg.acceleration in QUASI_NEWTON:
-            d["iqn_fallbacks"] = self.iqn_fallbacks
-            d["qn_step_rejects"] = self.qn_step_rejects
-        if self.cfg.acceleration == "iqn-imvj":
-            d["imvj_restarts"] = self.imvj_restarts
+        d.update(self.acceleration.summary())
         return d
-
-    def _imvj_update(self, r, u, V_new, W_new):
-        """IQN-IMVJ: x_{k+1} = H(x_k) - J r, J = J_prev + (W - J_prev V)(V^T V)^-1 V^T."""
-        rf = r.ravel()
-        Jp = self._imvj_J                   # (the caller calls this only with a J)
-        x = u.ravel() - Jp @ rf
-        pairs = self._imvj_pairs(V_new, W_new)
-        if pairs is not None:
-            V, W = pairs
-            alpha = np.linalg.lstsq(V, -rf, rcond=None)[0]
-            x += (W - Jp @ V) @ alpha
-        return x.reshape(u.shape)
-
-    def _imvj_pairs(self, V_new, W_new):
-        """This window's secant pairs as columns (V, W), newest first, at most as many as the
-        unknowns, those adding little to V's span dropped (as IQN-ILS filters); None: none."""
-        if not V_new:
-            return None
-        cap = min(len(V_new), V_new[0].size)
-        return self._independent(list(reversed(V_new[-cap:])), list(reversed(W_new[-cap:])))
-
-    def _independent(self, Vc, Wc):
-        """Columns V, W of the secant pairs ``Vc``, ``Wc`` (newest first), without those whose
-        QR diagonal is below ``iqn_filter`` of the largest (near-dependent secants); None:
-        none left."""
-        V = np.stack([c.ravel() for c in Vc], axis=1)
-        W = np.stack([c.ravel() for c in Wc], axis=1)
-        d = np.abs(np.diag(np.linalg.qr(V, mode="r")))
-        keep = d > self.iqn_filter * d.max()
-        if not keep.any():
-            return None
-        return V[:, keep], W[:, keep]
-
-    def _imvj_close(self, V_new, W_new):
-        """At a window's end: J_prev <- J_prev + (W - J_prev V) pinv(V), the matrix nearest
-        J_prev (Frobenius) that maps this window's V onto its W; J_prev = 0 at the start."""
-        pairs = self._imvj_pairs(V_new, W_new)
-        if pairs is None:
-            return
-        V, W = pairs
-        Jp = self._imvj_J
-        self._imvj_J = (W @ np.linalg.pinv(V) if Jp is None
-                        else Jp + (W - Jp @ V) @ np.linalg.pinv(V))
-
-    def _iqn_update(self, r, u, V_new, W_new, imvj=False):
-        """x_{k+1} = H(x_k) + W alpha, alpha = argmin |V alpha + r| (None: no pairs yet)."""
-        if imvj and self._imvj_J is not None:   # (none yet, or dropped: IQN-ILS)
-            return self._imvj_update(r, u, V_new, W_new)
-        Vc = list(reversed(V_new))
-        Wc = list(reversed(W_new))
-        for Vh, Wh in reversed(self._iqn_history):
-            Vc.extend(reversed(Vh))
-            Wc.extend(reversed(Wh))
-        if not Vc:
-            return None
-        cap = max(1, min(len(Vc), r.size))
-        pairs = self._independent(Vc[:cap], Wc[:cap])
-        if pairs is None:
-            return None
-        V, W = pairs
-        alpha = np.linalg.lstsq(V, -r.ravel(), rcond=None)[0]
-        return u + (W @ alpha).reshape(u.shape)
-
-    def _bounded_qn(self, r, u, nr, V_new, W_new, imvj_on):
-        """The quasi-Newton guess (None: no secant pairs yet), kept within ``QN_STEP_LIMIT``
-        |r| of H(x_k) = u: a longer IMVJ step drops its Jacobian and IQN-ILS is tried; a longer
-        IQN-ILS step hands the window to Aitken. Returns (guess, imvj_on, iqn_on)."""
-        x_new = self._iqn_update(r, u, V_new, W_new, imvj_on)
-        if x_new is None or _norm(x_new - u) <= self.QN_STEP_LIMIT * nr:
-            return x_new, imvj_on, True
-        self.qn_step_rejects += 1
-        if imvj_on and self._imvj_J is not None:
-            self._imvj_J = None
-            self.imvj_restarts += 1
-            x_new = self._iqn_update(r, u, V_new, W_new, False)
-            if x_new is None or _norm(x_new - u) <= self.QN_STEP_LIMIT * nr:
-                return x_new, False, True
-        self.iqn_fallbacks += 1
-        return None, False, False
 
     def _iterate(self):
         """One window, as preCICE structures it: checkpoint and first guess; then solve (the
         fluid with the guessed wall, the solid with the mapped forces), measure the residual,
-        relax the guess (the acceleration and its fallbacks), restore, until converged or
-        ``max_iterations``; then accept (or refuse: ``on_no_convergence``)."""
+        stop if converged (or at ``max_iterations``), else take the acceleration's next guess
+        and restore; then accept (or refuse: ``on_no_convergence``)."""
         cfg = self.cfg
         w = self._start_window()
         res, log = math.inf, []
         for k in range(1, cfg.max_iterations + 1):
-            if k > 1:  # restore
-                self.fluid.load_state(w.cp_fluid)
-                self.solid.load_state(w.cp_solid)
-                self.u, self.force_nodes = w.u0, w.F0_nodes
             u, v, work, Fp, F, up = self._solve(w)
             r = u - w.ug
             nr = _norm(r)
             res = self._residual(nr, u, w.u0)
             log.append(res)
-            if res <= cfg.convergence or not math.isfinite(res):
+            if res <= cfg.convergence or not math.isfinite(res) or k == cfg.max_iterations:
                 break
-            if k == cfg.max_iterations:
-                break
-            self._relax(w, k, r, nr, u, v, res, log)
+            w.ug = self.acceleration.next_guess(w.ug, r, u, log)
+            w.vg = self._velocity_guess(w, u, v)
+            self.fluid.load_state(w.cp_fluid)      # restore
+            self.solid.load_state(w.cp_solid)
+            self.u, self.force_nodes = w.u0, w.F0_nodes
         return self._accept(w, k, res, log, u, v, work, Fp, F, up)
 
     def _start_window(self) -> SimpleNamespace:
         """The window's checkpoint (both participants, the interface's state) and its first
         guess: the last accepted displacement, extrapolated (``extrapolation_order``; with
         ``wall_velocity = "structure"`` and a quasi-Newton acceleration, moved on at its
-        velocity); the acceleration's state for the window."""
+        velocity); the acceleration's start of the window."""
         cfg = self.cfg
-        qn = cfg.acceleration in QUASI_NEWTON
+        qn = self.acceleration.quasi_newton
         w = SimpleNamespace(cp_fluid=self.fluid.save_state(), cp_solid=self.solid.save_state(),
-                            u0=self.u, v0=self.v, F0_nodes=self.force_nodes, qn=qn)
+                            u0=self.u, v0=self.v, F0_nodes=self.force_nodes)
         w.up0, _, w.th0 = self._wall(w.u0)
         ug, vg = self.u.copy(), self.v.copy()    # guess: the last accepted values
         if qn and cfg.wall_velocity == "structure":
@@ -616,16 +512,18 @@ class SerialImplicit(Scheme):
             else:
                 ug = ug + dt * rate
         w.ug, w.vg = ug, vg
-        w.r_old, w.omega = None, cfg.initial_relaxation
-        w.s_old, w.u_old = None, None
-        w.iqn_on = True
-        w.imvj_on = cfg.acceleration == "iqn-imvj"
-        w.V_new, w.W_new = [], []
-        if getattr(self, "_iqn_dt", self.window_dt) != self.window_dt:
-            self._iqn_history.clear()     # the interface Jacobian depends on dt
-            self._imvj_J = None
-        self._iqn_dt = self.window_dt
+        self.acceleration.start_window(self.window_dt)
         return w
+
+    def _velocity_guess(self, w, u, v):
+        """The wall's velocity for the guess w.ug: with a quasi-Newton acceleration a function
+        of the guess alone (Newmark's trapezoidal rule from the window's start, so that the
+        kept secants stay of one map H, after a fallback too); else the answer's velocity
+        corrected with Newmark's sensitivity dv/du = 2/dt (the correction vanishes at
+        convergence)."""
+        if self.acceleration.quasi_newton:
+            return (2.0 / self.window_dt) * (w.ug - w.u0) - w.v0
+        return v + (2.0 / self.window_dt) * (w.ug - u)
 
     def _solve(self, w):
         """The fluid over the window with the guessed wall (its velocity from the guess, or
@@ -652,89 +550,16 @@ class SerialImplicit(Scheme):
         nu = _norm(u)
         return 0.0 if nr == 0.0 else (nr / nu if nu > 0.0 else math.inf)
 
-    def _relax(self, w, k, r, nr, u, v, res, log) -> None:
-        """The next guess (w.ug, w.vg) from the answer u, v to the guess: the quasi-Newton step
-        while it holds (IQN-IMVJ -> IQN-ILS -> Aitken on a rise or an unbounded step), else the
-        fixed or Aitken relaxation."""
-        cfg = self.cfg
-        qn = w.qn
-        if qn:
-            if w.u_old is not None:        # a secant pair of H, however x moved
-                w.V_new.append(r - w.s_old)
-                w.W_new.append(u - w.u_old)
-            w.s_old, w.u_old = r, u
-            if w.imvj_on and k > 2 and res > log[-2]:
-                # IMVJ's step raised it: its Jacobian is dropped (if it had one: a window
-                # without is on IQN-ILS already) and IQN-ILS (this window's and the reused
-                # windows' secants) goes on; a second rise hands to Aitken. (Handing a
-                # window without J to Aitken at its first rise, as plain IQN-ILS does,
-                # diverged the gate's start from rest: docs/decisions/0028.)
-                w.imvj_on = False
-                if self._imvj_J is not None:
-                    self._imvj_J = None
-                    self.imvj_restarts += 1
-            elif w.iqn_on and k > 2 and res > log[-2]:
-                # the window's third or a later residual is above the one before (a
-                # quasi-Newton step raised it: a start from rest, a changed flow): Aitken,
-                # from omega_0, for the rest of the window (the second may be above the
-                # first: falling back there too costs sub-iterations, docs/decisions/0026)
-                w.iqn_on = False             # (r_old is None: Aitken starts at omega_0)
-                w.imvj_on = False            # (a window that fell back does not update J)
-                self.iqn_fallbacks += 1
-        if qn and w.iqn_on:
-            x_new, w.imvj_on, w.iqn_on = self._bounded_qn(r, u, nr, w.V_new, w.W_new, w.imvj_on)
-        if qn and w.iqn_on:
-            w.omega = math.nan
-            if x_new is None:
-                w.omega = cfg.initial_relaxation
-                x_new = w.ug + w.omega * r
-            w.ug = x_new
-            # the wall's velocity as a function of the guess alone (Newmark's trapezoidal
-            # rule from the window's start), so that H depends on ug only
-            w.vg = (2.0 / self.window_dt) * (w.ug - w.u0) - w.v0
-            return
-        if cfg.acceleration == "none":
-            w.omega = 1.0
-        elif cfg.acceleration == "constant" or w.r_old is None:
-            w.omega = cfg.initial_relaxation
-            wl = self._omega_last
-            if cfg.aitken_carry and cfg.acceleration == "aitken" and wl is not None and wl > 0.0:
-                w.omega = min(wl, 1.0)   # the last window's final omega (Kuettler & Wall 2008)
-        else:  # Aitken on the displacement residual
-            dr = r - w.r_old
-            den = float(np.sum(dr * dr))
-            if den > 0.0:
-                w.omega = -w.omega * float(np.sum(w.r_old * dr)) / den
-        w.r_old = r
-        w.ug = w.ug + w.omega * r
-        # the velocity guess follows the relaxed displacement with Newmark's sensitivity
-        # dv/du = 2/dt; the correction vanishes at convergence (vg -> the solid's v);
-        # after an IQN-ILS fallback, IQN's rule, so that the kept secants stay of one map
-        if qn:
-            w.vg = (2.0 / self.window_dt) * (w.ug - w.u0) - w.v0
-        else:
-            w.vg = v + (2.0 / self.window_dt) * (w.ug - u)
-
     def _accept(self, w, k, res, log, u, v, work, Fp, F, up):
         """The window's last answer accepted: the acceleration's memory for the next windows
-        (IMVJ's Jacobian, the reused secants, the increments, Aitken's omega) and the state;
-        an unconverged window stops the run or warns (``on_no_convergence``)."""
+        (:meth:`acceleration.Chain.end_window`), the increments, and the state; an unconverged
+        window stops the run or warns (``on_no_convergence``)."""
         cfg = self.cfg
         conv = res <= cfg.convergence
         self.iteration_log.append(log)
-        if cfg.acceleration == "iqn-imvj":
-            if w.imvj_on and res <= cfg.convergence:
-                self._imvj_close(w.V_new, w.W_new)
-            else:
-                self._imvj_J = None
-        if w.qn and cfg.time_windows_reused > 0:
-            if w.V_new:
-                self._iqn_history.append((w.V_new, w.W_new))
-            del self._iqn_history[:-cfg.time_windows_reused]
+        self.acceleration.end_window(conv)
         self._du_prev, self._dt_prev = self._du_last, self._dt_last
         self._du_last, self._dt_last = u - w.u0, self.window_dt
-        if math.isfinite(w.omega) and k > 1:
-            self._omega_last = w.omega
         self.u, self.v, self.force_nodes = u, v, F
         self.force_points, self.u_points = Fp, up
         if not conv:
@@ -744,7 +569,7 @@ class SerialImplicit(Scheme):
                 raise CouplingError(msg + ("" if math.isfinite(res) else " (diverged)"))
             warnings.warn(msg + "; continuing (coupling.on_no_convergence = \"continue\")",
                           CouplingWarning, stacklevel=4)
-        return k, res, conv, w.omega, work
+        return k, res, conv, self.acceleration.omega, work
 
 
 _SCHEMES = {"none": FluidOnly, "one-way": OneWay, "serial-explicit": SerialExplicit,

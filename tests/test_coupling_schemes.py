@@ -258,32 +258,39 @@ def test_iqn_imvj_jacobian_update_and_step():
     so updated by the window's pairs so far; more pairs than unknowns keep the newest."""
     fl, so = added_mass_case()                       # 6 nodes x 2 = 12 unknowns
     s = make_scheme(cfg(scheme="serial-implicit", acceleration="iqn-imvj"), fl, so)
+    imvj, sec = s.acceleration.members["iqn-imvj"], s.acceleration.secants
     rng = np.random.default_rng(3)
     shape = s.u.shape
-    pair = lambda k: ([rng.standard_normal(shape) for _ in range(k)],
-                      [rng.standard_normal(shape) for _ in range(k)])
-    V1, W1 = pair(3)
-    s._imvj_close(V1, W1)
-    J1 = s._imvj_J.copy()
+
+    def window(k):                                   # a window's secant pairs
+        sec.V = [rng.standard_normal(shape) for _ in range(k)]
+        sec.W = [rng.standard_normal(shape) for _ in range(k)]
+        return sec.V, sec.W
+
+    V1, W1 = window(3)
+    imvj.end_window(True, True, sec)                 # converged on IMVJ: J updated
+    J1 = imvj.J.copy()
     V = np.stack([c.ravel() for c in V1], axis=1)
     np.testing.assert_allclose(J1 @ V, np.stack([c.ravel() for c in W1], axis=1), atol=1e-12)
-    V2, W2 = pair(2)
+    V2, W2 = window(2)
     u, r = rng.standard_normal(shape), rng.standard_normal(shape)
-    x = s._iqn_update(r, u, V2, W2, imvj=True)
-    s._imvj_close(V2, W2)
-    J2 = s._imvj_J
+    x = imvj.step(r, u, sec)
+    imvj.end_window(True, True, sec)
+    J2 = imvj.J
     np.testing.assert_allclose(x.ravel(), u.ravel() - J2 @ r.ravel(), atol=1e-12)
     V = np.stack([c.ravel() for c in V2], axis=1)
     np.testing.assert_allclose(J2 @ V, np.stack([c.ravel() for c in W2], axis=1), atol=1e-12)
     z = rng.standard_normal(V.shape[0])
     z -= V @ np.linalg.lstsq(V, z, rcond=None)[0]    # orthogonal to this window's V
     np.testing.assert_allclose(J2 @ z, J1 @ z, atol=1e-12)
-    V3, W3 = pair(14)                                # more pairs than the 12 unknowns
-    assert s._iqn_update(r, u, V3, W3, imvj=True).shape == shape
-    s._imvj_close(V3, W3)
+    V3, W3 = window(14)                              # more pairs than the 12 unknowns
+    assert imvj.step(r, u, sec).shape == shape
+    imvj.end_window(True, True, sec)
     Vn = np.stack([c.ravel() for c in V3[-12:]], axis=1)
-    np.testing.assert_allclose(s._imvj_J @ Vn, np.stack([c.ravel() for c in W3[-12:]], axis=1),
+    np.testing.assert_allclose(imvj.J @ Vn, np.stack([c.ravel() for c in W3[-12:]], axis=1),
                                atol=1e-8)
+    imvj.end_window(False, True, sec)                # unconverged: J dropped
+    assert imvj.J is None
 
 
 def test_a_quasi_newton_step_past_a_newton_step_is_rejected():
@@ -293,18 +300,53 @@ def test_a_quasi_newton_step_past_a_newton_step_is_rejected():
     W = -r/2: a step r/2 long, within QN_STEP_LIMIT |r|) makes."""
     fl, so = added_mass_case()
     s = make_scheme(cfg(scheme="serial-implicit", acceleration="iqn-imvj"), fl, so)
+    chain = s.acceleration
     rng = np.random.default_rng(5)
-    u, r = rng.standard_normal(s.u.shape), rng.standard_normal(s.u.shape)
-    nr = float(np.linalg.norm(r))
-    s._iqn_history = [([r / 100.0], [10.0 * u])]
-    x, imvj, iqn = s._bounded_qn(r, u, nr, [], [], False)
-    assert x is None and not imvj and not iqn
+    x0, u, r = (rng.standard_normal(s.u.shape) for _ in range(3))
+    chain.start_window(s.window_dt)
+    chain.active = chain.members["iqn-ils"]          # a window on IQN-ILS
+    chain.secants.history = [([r / 100.0], [10.0 * u])]
+    x = chain.next_guess(x0, r, u, [1.0])
+    assert chain.active.name == "aitken" and chain.omega == 0.5
+    np.testing.assert_array_equal(x, x0 + 0.5 * r)   # Aitken's first step: omega_0
     assert (s.qn_step_rejects, s.imvj_restarts, s.iqn_fallbacks) == (1, 0, 1)
-    s._iqn_history = [([r], [-0.5 * r])]
-    s._imvj_J = -1000.0 * np.eye(u.size)
-    x, imvj, iqn = s._bounded_qn(r, u, nr, [], [], True)
-    assert iqn and not imvj and s._imvj_J is None and np.allclose(x, u + 0.5 * r)
+    chain.start_window(s.window_dt)                  # the next window, on IMVJ
+    chain.secants.history = [([r], [-0.5 * r])]
+    chain.members["iqn-imvj"].J = -1000.0 * np.eye(u.size)
+    x = chain.next_guess(x0, r, u, [1.0])
+    assert chain.active.name == "iqn-ils" and chain.members["iqn-imvj"].J is None
+    np.testing.assert_allclose(x, u + 0.5 * r, rtol=0, atol=1e-12)
     assert (s.qn_step_rejects, s.imvj_restarts, s.iqn_fallbacks) == (2, 1, 1)
+
+
+@pytest.mark.parametrize("flat", [False, True])
+def test_implicit_checkpoint_restores_the_accelerations_memory(flat):
+    """Restored from its checkpoint (or from the older layout, the accelerations' state among
+    the scheme's keys) a scheme continues bit for bit: IMVJ's Jacobian, the reused secants,
+    the counters."""
+    def case():
+        fl, so = added_mass_case()
+        return fl, so, make_scheme(cfg(scheme="serial-implicit", acceleration="iqn-imvj",
+                                       convergence=1e-8, **{"max-iterations": 100}), fl, so)
+    fl, so, s = case()
+    s.run(windows=10)
+    ck, fs, ss = s.checkpoint(), fl.save_state(), so.save_state()
+    assert ck["acceleration"]["imvj_J"] is not None and ck["acceleration"]["iqn_history"]
+    s.run(windows=10)
+    if flat:
+        acc = ck.pop("acceleration")
+        ck.update({("_" + k if k.startswith(("iqn_dt", "iqn_history", "imvj_J", "omega")) else k): v
+                   for k, v in acc.items()})
+    fl2, so2, s2 = case()
+    fl2.load_state(fs)
+    so2.load_state(ss)
+    s2.restore(ck)
+    s2.run(windows=10)
+    np.testing.assert_array_equal(s2.u, s.u)
+    np.testing.assert_array_equal(s2.acceleration.members["iqn-imvj"].J,
+                                  s.acceleration.members["iqn-imvj"].J)
+    assert [r.iterations for r in s2.reports] == [r.iterations for r in s.reports]
+    assert s2.summary()["imvj_restarts"] == s.summary()["imvj_restarts"]
 
 
 def test_iqn_imvj_refuses_an_interface_too_large_for_its_dense_jacobian(monkeypatch):
