@@ -865,11 +865,7 @@ def _page_density(ctx) -> list[str]:
                                         ("force_peak_avg", "force peak"), ("force_plateau", "force plateau")))
                 L.append(f"- {_mm(a['dx'])} against {_mm(b['dx'])}: " + ", ".join(parts))
             L.append("")
-        if "density" in figs:
-            L += [f"![density]({rel(figs['density'])})", ""]
-    else:
-        L += ["(not run yet)", ""]
-    return L
+    return L + _figure(figs, rel, "density", ran=bool(dens))
 
 
 def _page_coupling(ctx) -> list[str]:
@@ -914,11 +910,14 @@ def _page_coupling(ctx) -> list[str]:
             if r.get("verdict"):
                 L += ["", f"The {r['coupling']} run's `one_way_verdict`: \"{r['verdict']}\""]
         L.append("")
-        if "coupling" in figs:
-            L += [f"![coupling]({rel(figs['coupling'])})", ""]
-    else:
-        L += ["(not run yet)", ""]
-    return L
+    return L + _figure(figs, rel, "coupling", ran=bool(cpl))
+
+
+def _figure(figs, rel, key, ran: bool) -> list[str]:
+    """A section's figure (when drawn), or its "not run yet"."""
+    if not ran:
+        return ["(not run yet)", ""]
+    return [f"![{key}]({rel(figs[key])})", ""] if key in figs else []
 
 
 def _page_runs(ctx) -> list[str]:

@@ -87,6 +87,24 @@ def num(x, fmt="{:.3g}") -> str:
     return "-" if x in (None, "", "None") else fmt.format(float(x))
 
 
+def subsection(title: str, *blocks: str) -> list[str]:
+    """A ``### title`` section of blocks (paragraphs, tables, figures), a blank line between."""
+    out = ["", f"### {title}"]
+    for b in blocks:
+        out += ["", b]
+    return out
+
+
+def csv_section(path: Path, title: str, text: str, columns, every: int = 1) -> list[str]:
+    """A :func:`subsection` of one CSV's rows (every ``every``-th): ``columns`` are (header,
+    cell(row)) pairs; nothing where the CSV is missing or empty."""
+    rs = rows(path)
+    if not rs:
+        return []
+    return subsection(title, text, table([h for h, _ in columns],
+                                         [[cell(r) for _, cell in columns] for r in rs[::every]]))
+
+
 def table(head: list[str], body: list[list[str]]) -> str:
     out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     out += ["| " + " | ".join(str(c).replace("|", "\\|") for c in r) + " |" for r in body]
@@ -216,33 +234,34 @@ def gate_codes_parts(R: Path) -> list[str]:
     parts = []
     co = rows(R / "gate_study" / "codes.csv")
     if co:
-        parts += ["", "### Published simulations of the experiment (`scripts/gate_study.py codes`)", "",
-                  "Each model's free end at the experiment's nine instants: RMS differences in fractions "
-                  "of the measured peaks.", "",
-                  table(["model", "RMS ux vs experiment", "RMS uy vs experiment", "peak ux [mm]",
-                         "peak time [s]", "RMS ux vs Yang et al. 2012", "RMS ux vs Antoci et al. SPH"],
-                        [[r["model"], pct(r["rms_ux_vs_experiment"], False), pct(r["rms_uy_vs_experiment"], False),
-                          num(1e3 * float(r["peak_ux"]), "{:.1f}"), num(r["peak_time"], "{:.3f}"),
-                          pct(r["rms_ux_vs_yang2012"], False), pct(r["rms_ux_vs_antoci_sph"], False)] for r in co])]
-    tl = rows(R / "gate_study" / "tlsph_bending.csv")
-    if tl:
-        parts += ["", "### An SPH gate's bending stiffness (`scripts/tlsph_bending.py`)", "",
-                  "A total-Lagrangian SPH cantilever of the gate's size under a small uniform load: "
-                  "its free end against Euler-Bernoulli (above 1: softer).", "",
-                  table(["particles through 5 mm", "h / dp", "dp [mm]", "free end / Euler-Bernoulli"],
-                        [[r["particles_through_thickness"], r["h_over_dp"], num(1e3 * float(r["dp"]), "{:.3f}"),
-                          num(r["ratio"], "{:.2f}")] for r in tl])]
+        parts += subsection("Published simulations of the experiment (`scripts/gate_study.py codes`)",
+                            "Each model's free end at the experiment's nine instants: RMS differences in fractions "
+                            "of the measured peaks.",
+                            table(["model", "RMS ux vs experiment", "RMS uy vs experiment", "peak ux [mm]",
+                                   "peak time [s]", "RMS ux vs Yang et al. 2012", "RMS ux vs Antoci et al. SPH"],
+                                  [[r["model"], pct(r["rms_ux_vs_experiment"], False), pct(r["rms_uy_vs_experiment"], False),
+                                    num(1e3 * float(r["peak_ux"]), "{:.1f}"), num(r["peak_time"], "{:.3f}"),
+                                    pct(r["rms_ux_vs_yang2012"], False), pct(r["rms_ux_vs_antoci_sph"], False)] for r in co]))
+    parts += csv_section(
+        R / "gate_study" / "tlsph_bending.csv",
+        "An SPH gate's bending stiffness (`scripts/tlsph_bending.py`)",
+        "A total-Lagrangian SPH cantilever of the gate's size under a small uniform load: "
+        "its free end against Euler-Bernoulli (above 1: softer).",
+        [("particles through 5 mm", lambda r: r["particles_through_thickness"]),
+         ("h / dp", lambda r: r["h_over_dp"]),
+         ("dp [mm]", lambda r: num(1e3 * float(r["dp"]), "{:.3f}")),
+         ("free end / Euler-Bernoulli", lambda r: num(r["ratio"], "{:.2f}"))])
     for f in sorted((R / "gate_study").glob("face_*.csv")):
         fr = rows(f)
         if fr:
-            parts += ["", f"### The wetted face's pressure (`scripts/gate_study.py face`, {f.stem[5:]})", "",
-                      "Mean pressure next to the face over rho g (eta - y) of the surface eta at the gate.", "",
-                      table(["t [s]", "surface at the gate [m]", "at the far wall [m]", "lowest 2 cm",
-                             "middle", "top", "whole face"],
-                            [[num(r["t"], "{:.2f}"), num(r["surface_at_gate"], "{:.4f}"),
-                              num(r["surface_at_far_wall"], "{:.4f}"), num(r["ratio_lip"], "{:.2f}"),
-                              num(r["ratio_middle"], "{:.2f}"), num(r["ratio_top"], "{:.2f}"),
-                              num(r["ratio_face"], "{:.2f}")] for r in fr[2::4]])]
+            parts += subsection(f"The wetted face's pressure (`scripts/gate_study.py face`, {f.stem[5:]})",
+                                "Mean pressure next to the face over rho g (eta - y) of the surface eta at the gate.",
+                                table(["t [s]", "surface at the gate [m]", "at the far wall [m]", "lowest 2 cm",
+                                       "middle", "top", "whole face"],
+                                      [[num(r["t"], "{:.2f}"), num(r["surface_at_gate"], "{:.4f}"),
+                                        num(r["surface_at_far_wall"], "{:.4f}"), num(r["ratio_lip"], "{:.2f}"),
+                                        num(r["ratio_middle"], "{:.2f}"), num(r["ratio_top"], "{:.2f}"),
+                                        num(r["ratio_face"], "{:.2f}")] for r in fr[2::4]]))
     return parts
 
 
@@ -261,37 +280,37 @@ def gate_section(R: Path) -> str:
                   f"escaped particles {s.get('escaped_particles')}."]
     sa = rows(R / "gate_speed_accuracy" / "gate_speed_accuracy.csv")
     if sa:
-        parts += ["", "### Speed and accuracy (`scripts/gate_speed_accuracy.py`)", "",
-                  table(["study", "fluid dx [mm]", "dt [s]", "mesh size [mm]", "status", "wall time [s]",
-                         "RMS ux", "RMS uy", "peak ux", "peak time"],
-                        [[r["study"], num(1e3 * float(r["dx"]), "{:g}"), r["dt"], num(1e3 * float(r["mesh_size"]), "{:g}"),
-                          r["status"], num(r["wall_time_s"], "{:.0f}"), pct(r["experiment_rms_ux"], False),
-                          pct(r["experiment_rms_uy"], False), pct(r["experiment_peak_ux_error"]),
-                          pct(r["experiment_peak_time_error"])] for r in sa]),
-                  "", figure(R / "gate_speed_accuracy" / "gate_speed_accuracy.png",
-                             "validation_gate_speed_accuracy.png", "error against wall time")]
+        parts += subsection("Speed and accuracy (`scripts/gate_speed_accuracy.py`)",
+                            table(["study", "fluid dx [mm]", "dt [s]", "mesh size [mm]", "status", "wall time [s]",
+                                   "RMS ux", "RMS uy", "peak ux", "peak time"],
+                                  [[r["study"], num(1e3 * float(r["dx"]), "{:g}"), r["dt"], num(1e3 * float(r["mesh_size"]), "{:g}"),
+                                    r["status"], num(r["wall_time_s"], "{:.0f}"), pct(r["experiment_rms_ux"], False),
+                                    pct(r["experiment_rms_uy"], False), pct(r["experiment_peak_ux_error"]),
+                                    pct(r["experiment_peak_time_error"])] for r in sa]),
+                            figure(R / "gate_speed_accuracy" / "gate_speed_accuracy.png",
+                                   "validation_gate_speed_accuracy.png", "error against wall time"))
     st = rows(R / "gate_study" / "static.csv")
     if st:
-        parts += ["", "### The structure alone (`scripts/gate_study.py static`)", "",
-                  "The free end at rest under the hydrostatic pressure of a still level (a follower load).", "",
-                  table(["E [MPa]", "nu", "2-D", "bending modulus [MPa]", "level [m]", "ux [mm]", "uy [mm]"],
-                        [[num(float(r["E"]) / 1e6, "{:g}"), r["nu"], r["plane"], num(float(r["bending_modulus"]) / 1e6, "{:.1f}"),
-                          r["level"], num(1e3 * float(r["ux"]), "{:.1f}"), num(1e3 * float(r["uy"]), "{:.1f}")] for r in st])]
+        parts += subsection("The structure alone (`scripts/gate_study.py static`)",
+                            "The free end at rest under the hydrostatic pressure of a still level (a follower load).",
+                            table(["E [MPa]", "nu", "2-D", "bending modulus [MPa]", "level [m]", "ux [mm]", "uy [mm]"],
+                                  [[num(float(r["E"]) / 1e6, "{:g}"), r["nu"], r["plane"], num(float(r["bending_modulus"]) / 1e6, "{:.1f}"),
+                                    r["level"], num(1e3 * float(r["ux"]), "{:.1f}"), num(1e3 * float(r["uy"]), "{:.1f}")] for r in st]))
     p3 = rows(R / "gate_study" / "plate3d.csv")
     if p3:
-        parts += ["", "### The 2-D hypothesis (`scripts/gate_study.py plate3d`)", "",
-                  table(["kinematics", "model", "free end ux, mid [mm]", "free end ux, mean [mm]", "mean / plane strain"],
-                        [[r["kinematics"], r["model"], num(1e3 * float(r["ux_free_end_mid"]), "{:.2f}"),
-                          num(1e3 * float(r["ux_free_end_mean"]), "{:.2f}"), num(r["mean_over_plane_strain"], "{:.3f}")]
-                         for r in p3])]
-    he = rows(R / "gate_study" / "held.csv")
-    if he:
-        parts += ["", "### A rigid gate held open (`scripts/gate_study.py held`)", "",
-                  "The fluid's force and moment on the gate held in its static shape under the initial level, "
-                  "against the load that holds that shape (25 ms means).", "",
-                  table(["t [s]", "Fx [N/m]", "of the holding force", "moment of the holding moment"],
-                        [[r["t"], num(r["Fx"], "{:.1f}"), pct(r["Fx_over_holding"], False), pct(r["moment_over_holding"], False)]
-                         for r in he[::2]])]
+        parts += subsection("The 2-D hypothesis (`scripts/gate_study.py plate3d`)",
+                            table(["kinematics", "model", "free end ux, mid [mm]", "free end ux, mean [mm]", "mean / plane strain"],
+                                  [[r["kinematics"], r["model"], num(1e3 * float(r["ux_free_end_mid"]), "{:.2f}"),
+                                    num(1e3 * float(r["ux_free_end_mean"]), "{:.2f}"), num(r["mean_over_plane_strain"], "{:.3f}")]
+                                   for r in p3]))
+    parts += csv_section(
+        R / "gate_study" / "held.csv", "A rigid gate held open (`scripts/gate_study.py held`)",
+        "The fluid's force and moment on the gate held in its static shape under the initial "
+        "level, against the load that holds that shape (25 ms means).",
+        [("t [s]", lambda r: r["t"]), ("Fx [N/m]", lambda r: num(r["Fx"], "{:.1f}")),
+         ("of the holding force", lambda r: pct(r["Fx_over_holding"], False)),
+         ("moment of the holding moment", lambda r: pct(r["moment_over_holding"], False))],
+        every=2)
     parts += gate_codes_parts(R)
     di = sorted((R / "gate_study").glob("diagnose_*.csv"))
     for d in di:

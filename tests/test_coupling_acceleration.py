@@ -24,10 +24,9 @@ def H_of(A, b):
     return lambda x: (A @ x.ravel() + b).reshape(SHAPE)
 
 
-def window(chain, H, x0, kmax=200):
-    """One coupling window as SerialImplicit runs it: solve, residual (|r| against the first
-    guess's |r_1|), converged?, the chain's next guess. Returns (iterations, H(x), residuals)."""
-    chain.start_window(1e-3)
+def _iterate(H, x0, next_guess, kmax):
+    """A window's iterations as SerialImplicit runs them: solve, residual (|r| against the
+    first guess's |r_1|), converged?, the next guess. Returns (iterations, H(x), residuals)."""
     x, log = x0.copy(), []
     for k in range(1, kmax + 1):
         u = H(x)
@@ -37,7 +36,14 @@ def window(chain, H, x0, kmax=200):
         log.append(float(np.linalg.norm(r)) / scale)
         if log[-1] <= TOL or not np.isfinite(log[-1]) or k == kmax:
             break
-        x = chain.next_guess(x, r, u, log)
+        x = next_guess(x, r, u, log)
+    return k, u, log
+
+
+def window(chain, H, x0, kmax=200):
+    """One coupling window on the chain."""
+    chain.start_window(1e-3)
+    k, u, log = _iterate(H, x0, chain.next_guess, kmax)
     chain.end_window(log[-1] <= TOL)
     return k, u, log
 
@@ -78,22 +84,17 @@ def test_aitken_converges_and_carries_its_omega():
 
 
 def member_window(acc, secants, H, x0, kmax=200):
-    """One window on the acceleration ``acc`` alone (no fallback): as :func:`window`, the
-    secant pairs recorded as the chain records them."""
+    """One window on the acceleration ``acc`` alone (no fallback), the secant pairs recorded
+    as the chain records them."""
     secants.start_window(False)
     acc.start_window(False)
-    x, log = x0.copy(), []
-    for k in range(1, kmax + 1):
-        u = H(x)
-        r = u - x
-        if k == 1:
-            scale = float(np.linalg.norm(r))
-        log.append(float(np.linalg.norm(r)) / scale)
-        if log[-1] <= TOL or k == kmax:
-            break
+
+    def next_guess(x, r, u, log):
         secants.add(r, u)
         x = acc.next_guess(x, r, u, secants)
         assert x is not None                                   # no step past the bound here
+        return x
+    k, u, log = _iterate(H, x0, next_guess, kmax)
     secants.end_window()
     acc.end_window(log[-1] <= TOL, True, secants)
     return k, u, log

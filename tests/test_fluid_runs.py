@@ -386,18 +386,13 @@ def test_moving_boundary_api():
 def test_ppe_auto_preconditioner_by_size():
     """pc = "auto": deflated ICC for small systems, BoomerAMG above ``auto_threshold`` unknowns; both
     solve the same PPE to the tolerance (pressures agree to ~rtol), hysteresis at the switch."""
-    import dataclasses
     from fluid.config import PPEConfig
 
+    from tanks import still_tank
+
     def run(**ppe):
-        cfg = FluidConfig(dx=0.02, dt=2e-3, ppe=PPEConfig(**ppe))
-        sb = SceneBuilder(0.02)
-        sb.fluid_block((0.0, 0.0), (0.2, 0.2))
-        sb.tank(0.4, 0.3, cfg.wall_layers)
-        s = SPHSolver(cfg, sb.build())
-        for _ in range(5):
-            s.step()
-        return s
+        return still_tank(FluidConfig(dx=0.02, dt=2e-3, ppe=PPEConfig(**ppe)), (0.2, 0.2),
+                          (0.4, 0.3), steps=5)
     small, big = run(), run(auto_threshold=50)
     assert small._pc_kind == "deflated-icc" and big._pc_kind == "hypre"
     fl = small.kind == 0

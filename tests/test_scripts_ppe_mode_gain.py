@@ -11,17 +11,11 @@ import ppe_mode_gain  # noqa: E402
 from fluid.config import FluidConfig  # noqa: E402
 from fluid.geometry import SceneBuilder  # noqa: E402
 from fluid.solver import SPHSolver  # noqa: E402
+from tanks import still_tank  # noqa: E402
 
 
 def _still_tank():
-    cfg = FluidConfig(dx=0.02, dt=2e-3)
-    sb = SceneBuilder(cfg.dx, cfg.dim)
-    sb.fluid_block((0.0, 0.0), (0.8, 0.4))
-    sb.tank(0.8, 0.6, cfg.wall_layers)
-    s = SPHSolver(cfg, sb.build())
-    for _ in range(20):
-        s.step()
-    return s
+    return still_tank(FluidConfig(dx=0.02, dt=2e-3), (0.8, 0.4), (0.8, 0.6), steps=20)
 
 
 def _farthest_from_one(AinvB, n):

@@ -5,13 +5,21 @@ from meshes.beam import add_group, gmsh_model
 from structure.mesh import MeshError, read_mesh
 
 
+def _unit_square(gmsh, plane="xy"):
+    """A unit square's surface in the plane z = 0 (``xy``) or y = 0 (``xz``): (surface, lines)."""
+    geo = gmsh.model.geo
+    corners = ((0, 0), (1, 0), (1, 1), (0, 1))
+    p = [geo.addPoint(a, 0, b, 0.5) if plane == "xz" else geo.addPoint(a, b, 0, 0.5)
+         for a, b in corners]
+    lines = [geo.addLine(p[i], p[(i + 1) % 4]) for i in range(4)]
+    surf = geo.addPlaneSurface([geo.addCurveLoop(lines)])
+    geo.synchronize()
+    return surf, lines
+
+
 def _square(path, groups, dim=2, mesh_dim=2):
     with gmsh_model("user") as gmsh:
-        geo = gmsh.model.geo
-        p = [geo.addPoint(x, y, 0, 0.5) for x, y in ((0, 0), (1, 0), (1, 1), (0, 1))]
-        lines = [geo.addLine(p[i], p[(i + 1) % 4]) for i in range(4)]
-        surf = geo.addPlaneSurface([geo.addCurveLoop(lines)])
-        geo.synchronize()
+        surf, lines = _unit_square(gmsh)
         for name, (d, ents) in groups.items():
             add_group(gmsh, d, [surf] if d == 2 else [lines[i] for i in ents], name)
         gmsh.model.mesh.generate(mesh_dim)
@@ -51,11 +59,7 @@ def test_interface_on_wrong_dimension(tmp_path):
 def test_empty_interface(tmp_path):
     path = tmp_path / "empty.msh"
     with gmsh_model("empty") as gmsh:
-        geo = gmsh.model.geo
-        p = [geo.addPoint(x, y, 0, 0.5) for x, y in ((0, 0), (1, 0), (1, 1), (0, 1))]
-        lines = [geo.addLine(p[i], p[(i + 1) % 4]) for i in range(4)]
-        surf = geo.addPlaneSurface([geo.addCurveLoop(lines)])
-        geo.synchronize()
+        surf, lines = _unit_square(gmsh)
         ghost = gmsh.model.addDiscreteEntity(1)       # a curve without elements
         add_group(gmsh, 2, [surf], "solid"); add_group(gmsh, 1, [lines[0]], "clamped")
         add_group(gmsh, 1, [ghost], "interface")
@@ -74,11 +78,7 @@ def test_only_lines_is_wrong_dimension(tmp_path):
 def test_wrong_dimension_3d_surface(tmp_path):
     path = tmp_path / "shell.msh"
     with gmsh_model("shell") as gmsh:
-        geo = gmsh.model.geo
-        p = [geo.addPoint(x, 0, z, 0.5) for x, z in ((0, 0), (1, 0), (1, 1), (0, 1))]
-        lines = [geo.addLine(p[i], p[(i + 1) % 4]) for i in range(4)]
-        surf = geo.addPlaneSurface([geo.addCurveLoop(lines)])
-        geo.synchronize()
+        surf, lines = _unit_square(gmsh, plane="xz")
         add_group(gmsh, 2, [surf], "solid"); add_group(gmsh, 1, [lines[0]], "clamped")
         add_group(gmsh, 1, [lines[1]], "interface")
         gmsh.model.mesh.generate(2)
