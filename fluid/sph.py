@@ -410,6 +410,9 @@ def log_law_utau(U, y, nu):
     return u
 
 
+# Long by design: one parallel pass gathers each fluid particle's wall pairs (the wall normal,
+# the viscous sum taken out, the nearest wall particle) and applies the log-law shear from
+# them; its vectors are held in scalars so that the loop allocates nothing per particle.
 @pjit
 def wall_function(x, v, kind, start, nbr, W, F, V, nu, nu_t, eta2, dx, dt, vstar, tau):
     r"""Log-law wall shear on the fluid particles next to a wall (``wall_model = "log-law"``).
