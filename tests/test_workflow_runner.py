@@ -20,7 +20,7 @@ def test_every_scene_is_a_workflow_with_the_shared_flags(mod):
     assert isinstance(wf, Workflow) and wf.module == mod.__name__
     args = build_parser(wf).parse_args(["--no-progress", "--checkpoint-every", "0.5", "--dx", "0.01"])
     assert args.no_progress and args.checkpoint_every == 0.5 and args.dx == 0.01
-    assert ("--coupling" in build_parser(wf).format_help()) == wf.structure
+    assert ("--coupling" in build_parser(wf).format_help()) == wf.coupled
 
 
 def test_an_unexpected_error_mid_run_keeps_the_outputs(tmp_path, monkeypatch, capsys):
@@ -41,3 +41,14 @@ def test_an_unexpected_error_mid_run_keeps_the_outputs(tmp_path, monkeypatch, ca
     assert s["status"] == "failed" and "ZeroDivisionError: a bug" in s["error"]
     assert len((tmp_path / "probes.csv").read_text().splitlines()) == 2 + 4   # t = 0 and 3 steps
     assert "a bug" in capsys.readouterr().err
+
+
+def test_the_cantilever_is_a_workflow_on_the_same_command_line(tmp_path, capsys):
+    """The structure-only scene: the shared flags and error path, its own flags and run."""
+    from workflows import cantilever
+    wf = cantilever.WORKFLOW
+    assert isinstance(wf, Workflow) and not wf.fluid and not wf.coupled
+    help_ = build_parser(wf).format_help()
+    assert "--set" in help_ and "--mode" in help_ and "--coupling" not in help_
+    assert runner.main(wf, ["--set", "cantilever.length=-1", "--output-dir", str(tmp_path)]) == 2
+    assert "cantilever.length" in capsys.readouterr().err

@@ -36,7 +36,6 @@ anything runs.
 """
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 import time
@@ -46,9 +45,10 @@ from typing import Literal
 
 import numpy as np
 
-from workflows.cli import add_common_args
+from workflows import runner
 from workflows.config import (ConfigError, apply_overrides, load_sections, merge, read_toml)
 from workflows.output import RunOutput
+from workflows.scene import Workflow
 
 BEAM_DEFAULTS = {"E": 2.0e11, "nu": 0.3, "rho": 7800.0, "plane": "stress"}   # steel
 
@@ -311,10 +311,8 @@ def _plots(out, scfg, ccfg, s, summary) -> None:
     fig.tight_layout(); fig.savefig(out.path("static_deflection.png"), dpi=100); plt.close(fig)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m workflows.cantilever", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_common_args(p, default_output="results/cantilever", fluid=False)
+def _add_args(p) -> None:
+    """The cantilever's own flags (beside the shared ones: workflows.cli.add_common_args)."""
     p.add_argument("--mode", choices=("static", "free", "convergence"), default=None,
                    help="static: the tip load's deflection; free: the free vibration released "
                    "from it (first frequency, energy drift); convergence: the static deflection "
@@ -339,7 +337,6 @@ def build_parser() -> argparse.ArgumentParser:
                    "(energy-conserving) or generalized-alpha (damps the highest frequencies)")
     p.add_argument("--rho-inf", dest="rho_inf", type=float, default=None,
                    help="generalized-alpha: spectral radius at infinite frequency, 0..1")
-    return p
 
 
 #: flags that only the free vibration uses (refused in the other modes: they would do nothing)
@@ -356,7 +353,9 @@ def check_mode_flags(args, mode: str) -> None:
                           f"only act in --mode free (a static solve has no time step)")
 
 
-def resolve(args) -> tuple:
+def _sections(args) -> dict:
+    """``[structure]`` and ``[cantilever]``: the beam's defaults <- ``--config`` <- the flags <-
+    ``--set``."""
     data = {"structure": dict(BEAM_DEFAULTS), "cantilever": {}}
     if args.config:
         data = merge(data, read_toml(args.config))
@@ -374,23 +373,20 @@ def resolve(args) -> tuple:
     from structure.config import StructureConfig
     sections = load_sections({"structure": StructureConfig, "cantilever": CantileverConfig}, data)
     check_mode_flags(args, sections["cantilever"].mode)
-    return sections["structure"], sections["cantilever"]
+    return sections
 
 
-def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
-    from structure.mesh import MeshError, check_mesh
-    try:
-        scfg, ccfg = resolve(args)
-        if ccfg.mesh:
-            check_mesh(ccfg.mesh)            # missing file, tags, dimension: before anything runs
-        out = RunOutput(args.output_dir)
-        out.write_config({"structure": scfg, "cantilever": ccfg})
-        summary = run(scfg, ccfg, out)
-    except (ConfigError, MeshError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+def _run(wf, sections, setup, args, restart) -> int:
+    """The cantilever's run on the one runner: its mesh checked, config.toml, the mode's run,
+    its main lines printed (rank 0); the exit code."""
     from mpi4py import MPI
+    from structure.mesh import check_mesh
+    scfg, ccfg = sections["structure"], sections["cantilever"]
+    if ccfg.mesh:
+        check_mesh(ccfg.mesh)            # missing file, tags, dimension: before anything runs
+    out = RunOutput(args.output_dir)
+    out.write_config({"structure": scfg, "cantilever": ccfg})
+    summary = run(scfg, ccfg, out)
     if MPI.COMM_WORLD.rank == 0:
         keys = ("tip_deflection", "tip_deflection_ref", "tip_deflection_rel_error", "first_frequency_hz",
                 "first_frequency_ref_hz", "first_frequency_rel_error", "energy_drift_rel", "steps", "ms_per_step")
@@ -399,6 +395,15 @@ def main(argv=None) -> int:
                 print(f"{k:28s} {summary[k]:.6g}")
         print(f"outputs in {args.output_dir}")
     return 0 if summary.pop("summary_written", True) else 1
+
+
+WORKFLOW = Workflow(name="cantilever", module="workflows.cantilever", doc=__doc__,
+                    scene_cls=CantileverConfig, setup=None, fluid=False, add_args=_add_args,
+                    sections=_sections, run=_run)
+
+
+def main(argv=None) -> int:
+    return runner.main(WORKFLOW, argv)
 
 
 if __name__ == "__main__":

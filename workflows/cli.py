@@ -71,13 +71,16 @@ def build_parser(wf) -> argparse.ArgumentParser:
     from workflows.scene import CLI_COUPLING
     p = argparse.ArgumentParser(prog=wf.prog or f"python -m {wf.module}", description=wf.doc,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_common_args(p, default_output=f"results/{wf.name}")
+    add_common_args(p, default_output=f"results/{wf.name}", fluid=wf.fluid)
+    if wf.add_args is not None:
+        wf.add_args(p)
     if wf.presets:
         p.add_argument("--preset", choices=sorted(wf.presets), default=None,
                        help="a named scene preset (TOML under workflows/scenes/)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar "
-                   "(output.progress = false)")
-    if not wf.structure:
+    if wf.fluid:
+        p.add_argument("--no-progress", action="store_true", help="no progress bar "
+                       "(output.progress = false)")
+    if not wf.coupled:
         return p
     p.add_argument("--coupling", choices=CLI_COUPLING, default=None,
                    help=f"coupling scheme (default {wf.default_coupling})")
@@ -100,13 +103,13 @@ def _flag_values(wf, args) -> dict:
     """The flags given, as ``{section: {key: value}}``: how far the run goes in ``[run]`` (a
     fluid-only scene) or ``[scene]`` (a coupled one)."""
     from coupling.config import scheme_from_cli
-    reach = "scene" if wf.structure else "run"
+    reach = "scene" if wf.coupled else "run"
     flags: dict = {}
     pairs = [(args.dx, "fluid", "dx"), (args.dt, "fluid", "dt"), (args.t_end, reach, "t_end"),
              (args.max_steps, reach, "max_steps"), (args.fluid_method, "fluid", "method"),
              (args.checkpoint_every, "output", "checkpoint_every"),
              (False if args.no_progress else None, "output", "progress")]
-    if wf.structure:
+    if wf.coupled:
         pairs += [(args.mesh, "scene", "mesh"), (args.transport, "coupling", "transport"),
                   (args.solid_ranks, "coupling", "solid_ranks"),
                   (scheme_from_cli(args.coupling) if args.coupling else None, "coupling", "scheme")]
@@ -121,7 +124,10 @@ def _flag_values(wf, args) -> dict:
 def resolve(wf, args) -> dict:
     """The scene's sections, ``{section: dataclass}``, from its sources in order (each one
     overriding the last): the defaults or the preset, ``--config FILE``, the flags, ``--set
-    section.key=value``. Every error is a ConfigError, before anything runs."""
+    section.key=value``. Every error is a ConfigError, before anything runs. (A scene without
+    water reads its own: ``Workflow.sections``.)"""
+    if wf.sections is not None:
+        return wf.sections(args)
     from coupling.config import CouplingConfig, normalise_keys, scheme_from_cli
     from fluid.config import FluidConfig, apply_method
     from structure.config import StructureConfig
@@ -130,12 +136,12 @@ def resolve(wf, args) -> dict:
     from workflows.scene import RunConfig
 
     def norm(d: dict) -> dict:       # one source, in the current spelling
-        if not wf.structure:
+        if not wf.coupled:
             return OutputConfig.move_run_keys(d)
         if isinstance(d.get("coupling"), dict):
             d["coupling"] = normalise_keys(d["coupling"])
         return d
-    if wf.structure:
+    if wf.coupled:
         sources = [read_toml(wf.preset)]
     else:
         sources = [wf.defaults] + ([wf.presets[args.preset]] if getattr(args, "preset", None) else [])
@@ -144,7 +150,7 @@ def resolve(wf, args) -> dict:
     data: dict = {}
     for src in sources:
         data = merge(data, norm(src))
-    if wf.structure:
+    if wf.coupled:
         for sec in ("scene", "fluid", "structure", "coupling", "output"):
             data.setdefault(sec, {})
             if not isinstance(data[sec], dict):
@@ -153,7 +159,7 @@ def resolve(wf, args) -> dict:
     data = merge(data, _flag_values(wf, args))
     data = merge(data, norm(apply_overrides({}, args.overrides)))
     data["fluid"] = apply_method(data.get("fluid"))
-    if not wf.structure:
+    if not wf.coupled:
         return load_sections({"fluid": FluidConfig, "run": RunConfig, "scene": wf.scene_cls,
                               "output": OutputConfig}, data)
     data["coupling"] = normalise_keys(data.get("coupling"))

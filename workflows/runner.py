@@ -13,6 +13,7 @@ scene's :class:`workflows.scene.Workflow`.
    processes (``--transport mpi``: :mod:`workflows.mpi_launch`), or only its structure from
    recorded loads (``--replay``: :mod:`workflows.replay`). Both runs go on the one time loop,
    :class:`fluid.run.TimeLoop`, and write ``summary.json`` with ``RunOutput.save_summary``.
+   A scene without water (the cantilever) runs its own ``Workflow.run``.
 5. **The end**: the summary's main lines printed; exit code 0 completed, 1 stopped (its
    outputs kept, the summary saying why).
 """
@@ -39,12 +40,13 @@ def main(wf: Workflow, argv=None) -> int:
     try:
         restart = apply_restart(parser, args)
         sections = resolve(wf, args)
-        setup = wf.setup(sections)
-        summary = (_run_coupled if wf.structure else _run_fluid)(wf, sections, setup, args, restart)
+        setup = wf.setup(sections) if wf.setup is not None else None
+        run = wf.run or (_run_coupled if wf.coupled else _run_fluid)
+        summary = run(wf, sections, setup, args, restart)
     except (ConfigError, MeshError, InputError) as e:
         print(f"error: {e}", file=sys.stderr)
         return EXIT_INPUT
-    if isinstance(summary, int):               # the MPI launch's own exit code
+    if isinstance(summary, int):               # a run's own exit code (the MPI launch's, ...)
         return summary
     print_summary(summary, args.output_dir)
     return EXIT_OK if summary.get("status") == "completed" else EXIT_FAILED

@@ -6,6 +6,7 @@ resolved sections, an optional ``finish`` that adds the scene's own results to t
 one :class:`Workflow` naming them. ``setup`` returns a :class:`FluidSetup` (a fluid-only scene:
 particles, gauges, force meters, a surge front) or a :class:`SceneSetup` (a coupled scene: the
 same, and where its structure is). Its ``main(argv)`` is ``runner.main(WORKFLOW, argv)``.
+``workflows.cantilever``, a structure without water, gives its own flags, sections and run.
 """
 from __future__ import annotations
 
@@ -72,21 +73,24 @@ class SceneSetup:
 class Workflow:
     """One scene, as the runner sees it.
 
-    ``structure``: whether the scene has one (a coupled scene, ``setup`` returning a
+    ``structure`` (and ``fluid``, water): whether the scene has one (a coupled scene, ``setup`` returning a
     :class:`SceneSetup`, its sections ``[scene] [fluid] [structure] [coupling] [output]`` and
     its preset ``workflows/scenes/<name>.toml``); without, a fluid-only scene (``setup``
     returning a :class:`FluidSetup`, its sections ``[scene] [fluid] [run] [output]``, its
     defaults ``defaults`` and its named ``presets``). ``finish``: the scene's own results,
     ``finish(summary, outputs, sections)`` for a fluid-only scene (``outputs``: its
     fluid.output.FluidOutputs) and ``finish(summary, series, sections, out)`` for a coupled one
-    (``series``: {"tip": the tip CSV's rows}; it may draw its own plots into ``out``).
+    (``series``: {"tip": the tip CSV's rows}; it may draw its own plots into ``out``). A scene
+    without water (``fluid = False``) gives its own flags, sections and run (``add_args``,
+    ``sections``, ``run``) on the same command line, config plumbing and error path.
     """
     name: str                          # "sabo_dam"
     module: str                        # "workflows.sabo_dam"
     doc: str
     scene_cls: type
-    setup: Callable[[dict], Any]
+    setup: Callable[[dict], Any] | None
     structure: bool = True
+    fluid: bool = True                 # whether the scene has water (the cantilever has not)
     default_coupling: str = "none"     # the --coupling value when none is given
     speed_scale: Callable[[Any, Any], float] | None = None   # (scene, fluid cfg) -> m/s
     replay: bool = False               # offers --replay
@@ -94,6 +98,15 @@ class Workflow:
     finish: Callable[..., dict] | None = None
     defaults: dict = field(default_factory=dict)    # fluid-only: the sections' defaults
     presets: dict = field(default_factory=dict)     # fluid-only: --preset NAME -> sections
+    # a scene with neither kind's run (the cantilever: the structure alone) gives its own:
+    add_args: Callable | None = None   # add_args(parser): its own flags
+    sections: Callable | None = None   # sections(args) -> {section: dataclass}
+    run: Callable | None = None        # run(wf, sections, setup, args, restart) -> exit code
+
+    @property
+    def coupled(self) -> bool:
+        """Water and a structure: the coupled scenes."""
+        return self.structure and self.fluid
 
     @property
     def preset(self) -> Path:
