@@ -8,6 +8,15 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+from pathlib import Path
+
+from coupling.config import CouplingConfig, normalise_keys, scheme_from_cli
+from fluid.config import FluidConfig, apply_method
+from structure.config import StructureConfig
+from workflows import checkpoint
+from workflows.config import ConfigError, apply_overrides, load_sections, merge, read_toml
+from workflows.output import OutputConfig
+from workflows.scene import CLI_COUPLING, RunConfig
 
 
 def add_common_args(p: argparse.ArgumentParser, *, default_output: str,
@@ -37,10 +46,6 @@ def apply_restart(p: argparse.ArgumentParser, args, hidden=("role", "mesh_file",
     """``--restart DIR``: the run continues in DIR with DIR/config.toml, so ``args.config`` and
     ``args.output_dir`` become those; returns the newest checkpoint there (None without
     ``--restart``). Another flag beside it, or a folder without a checkpoint, is a ConfigError."""
-    from pathlib import Path
-
-    from workflows import checkpoint
-    from workflows.config import ConfigError
     if not getattr(args, "restart", None):
         return None
     d = Path(args.restart)
@@ -68,7 +73,6 @@ def build_parser(wf) -> argparse.ArgumentParser:
     """The flags of the scene ``wf`` (a :class:`workflows.scene.Workflow`): the common ones,
     ``--no-progress``, ``--preset`` where it has presets, the coupling's where it has a
     structure."""
-    from workflows.scene import CLI_COUPLING
     p = argparse.ArgumentParser(prog=wf.prog or f"python -m {wf.module}", description=wf.doc,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     add_common_args(p, default_output=f"results/{wf.name}", fluid=wf.fluid)
@@ -102,7 +106,6 @@ def build_parser(wf) -> argparse.ArgumentParser:
 def _flag_values(wf, args) -> dict:
     """The flags given, as ``{section: {key: value}}``: how far the run goes in ``[run]`` (a
     fluid-only scene) or ``[scene]`` (a coupled one)."""
-    from coupling.config import scheme_from_cli
     reach = "scene" if wf.coupled else "run"
     flags: dict = {}
     pairs = [(args.dx, "fluid", "dx"), (args.dt, "fluid", "dt"), (args.t_end, reach, "t_end"),
@@ -128,12 +131,6 @@ def resolve(wf, args) -> dict:
     water reads its own: ``Workflow.sections``.)"""
     if wf.sections is not None:
         return wf.sections(args)
-    from coupling.config import CouplingConfig, normalise_keys, scheme_from_cli
-    from fluid.config import FluidConfig, apply_method
-    from structure.config import StructureConfig
-    from workflows.config import ConfigError, apply_overrides, load_sections, merge, read_toml
-    from workflows.output import OutputConfig
-    from workflows.scene import RunConfig
 
     def norm(d: dict) -> dict:       # one source, in the current spelling
         if not wf.coupled:
