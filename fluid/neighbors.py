@@ -407,7 +407,7 @@ def _filter(x, h, kernel_kind, alpha_value, out, n):
 def _search_slab(x, h, kernel_kind, out, n):
     """Pass 1 into ``out["slab"]`` (grown until every row fits); returns the counts."""
     out["searches"] = out.get("searches", 0) + 1
-    cell = 2.0 * h        # (cells of h or 2h/3, 5 or 7 a row, took 1.4 ms against 1.3)
+    cell = 2.0 * h        # 3 cells a row (finer ones: docs/decisions/0010-finer-neighbour-cells.md)
     lo, ncell, cid, cell_start, order = cell_sort(x, cell)
     count = np.empty(n, np.int64)
     cap = out.get("cap", 32 if x.shape[1] == 2 else 96)

@@ -791,7 +791,7 @@ class SPHSolver:
         divergence and PPE rows, "fluid_changed": a fluid particle's inputs changed where the
         last sweep anchored a pocket}`` (``sph.repeat_rows``); None: sweep every row. Rows
         outside them read inputs equal to the last sweep's, so they would get the same values.
-        Measured on the elastic gate: 176 and 279 of 3,431 rows. Never with several fluid
+        How few they are: docs/decisions/0014-partial-repeats.md. Never with several fluid
         steps a coupling window (the cache holds the last step's sweep) or without a
         neighbour skin (``fluid.neighbour_skin = 0``: every build searches)."""
         c = self._rep

@@ -651,8 +651,8 @@ def _anchor_clusters(x, kind, g, start, nbr, surface, row_of, reached):
     # (rows are sorted by cell, rows of cells along the last axis: the seeds at the free
     # surface reach the water below them in one descending sweep), until one changes nothing;
     # a path that turns back and forth many times (a winding channel) finishes breadth first
-    # from every row reached. Measured at the seed's size: two or three sweeps, 0.1-0.15 ms
-    # against 0.45 ms breadth first (the same rows, so the same result).
+    # from every row reached (the same rows, so the same result; why sweeps:
+    # docs/decisions/0043-anchor-clusters-by-sweeps.md).
     changed = True
     sweeps = 0
     while changed and sweeps < 8:
