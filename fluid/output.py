@@ -47,6 +47,8 @@ class ParticleWriter:
         U = np.zeros((n, 3))
         U[:, : self.dim] = v
         with h5py.File(self.h5path, "a") as f:
+            if f"frame{k:05d}" in f:     # a write cut short (Ctrl-C, SIGTERM): written anew
+                del f[f"frame{k:05d}"]
             g = f.create_group(f"frame{k:05d}")
             g["x"] = X
             g["v"] = U

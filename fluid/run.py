@@ -169,18 +169,21 @@ class TimeLoop:
                 outputs.writer.write(*self.last_good)
             elif self.snapshot_dt and outputs.png:
                 outputs.snapshot(f"{self.snapshot_tag} final".strip())
-        except OSError as e:
+        except Exception as e:       # the series must still be closed and the summary written
             self._write_failed(e, "the last snapshot")
         try:
             outputs.close()
-        except OSError as e:
+        except Exception as e:
             self._write_failed(e, "flushing the outputs")
         return self.status, self.error
 
-    def _write_failed(self, e: OSError, what: str) -> None:
-        if self.status == "completed":
-            self.status, self.error = "io-error", io_error(e)
-        self.solver.warnings.append(f"{what}: {io_error(e)}")
+    def _write_failed(self, e: Exception, what: str) -> None:
+        """A write after the loop that failed: a warning; a failed write (OSError) of a
+        completed run makes it ``io-error``."""
+        text = io_error(e) if isinstance(e, OSError) else f"{type(e).__name__}: {e}"
+        if self.status == "completed" and isinstance(e, OSError):
+            self.status, self.error = "io-error", text
+        self.solver.warnings.append(f"{what}: {text}")
 
     def timing(self) -> dict:
         """The loop's times: ``first_unit_s``, ``loop_wall_s`` (after the first unit),

@@ -1012,6 +1012,13 @@ class ElasticSolver:
         self._writers.clear()
 
 
+def last_index(path) -> Path:
+    """Where :class:`StructureWriter` keeps the copy of the XDMF index ``path`` that holds its
+    last whole frame."""
+    path = Path(path)
+    return path.with_name(path.name + ".last")
+
+
 class StructureWriter:
     """XDMF time series of the displacement (interpolated to P1 for ParaView) and the von
     Mises stress (cell-wise, DG0):
@@ -1069,6 +1076,21 @@ class StructureWriter:
         with io.XDMFFile(s.comm, str(self.path), "a") as f:
             f.write_function(self.u1, t)
             f.write_function(self.vm, t)
+        if s.comm.rank == 0:
+            self._keep_last()
+
+    @property
+    def last_path(self) -> Path:
+        """The index as it was after the last whole frame (``structure.xdmf.last``)."""
+        return last_index(self.path)
+
+    def _keep_last(self) -> None:
+        """A copy of the index after a whole frame, replaced atomically: dolfinx rewrites the
+        index in place, so a process killed in that moment leaves it cut short, and a restart
+        reads this copy instead (workflows.checkpoint.cut_structure_xdmf)."""
+        tmp = self.last_path.with_name(self.last_path.name + ".tmp")
+        tmp.write_bytes(self.path.read_bytes())
+        tmp.replace(self.last_path)
 
     def close(self) -> None:
         pass                         # nothing held open between frames

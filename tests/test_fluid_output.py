@@ -38,3 +38,18 @@ def test_dry_stretches_stay_breaks():
     dry = (tt > 2.05) & (tt < 3.95)
     assert dry.any() and np.all(np.isnan(yy[dry]))
     assert np.all(np.isfinite(yy[tt < 1.95]))
+
+
+def test_a_frame_cut_short_is_written_anew(tmp_path):
+    """A snapshot interrupted after its group was made (Ctrl-C, SIGTERM mid-write): the next
+    write of that frame (the last good state, as the time loop writes it) replaces it."""
+    import h5py
+    from fluid.output import ParticleWriter
+    w = ParticleWriter(tmp_path, 2)
+    with h5py.File(w.h5path, "a") as f:
+        f.create_group("frame00000")["x"] = np.zeros((1, 3))        # the write cut short
+    x = np.ones((4, 2))
+    w.write(0.5, x, x, np.ones(4), np.zeros(4, np.int8))
+    with h5py.File(w.h5path, "r") as f:
+        assert list(f) == ["frame00000"] and f["frame00000"]["x"].shape == (4, 3)
+        assert f["frame00000"].attrs["t"] == 0.5

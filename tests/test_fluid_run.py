@@ -123,3 +123,16 @@ def test_the_first_unit_is_timed_apart():
     t = loop.timing()
     assert t["timed_steps"] == 3 and t["first_unit_s"] is not None
     assert set(t["phases"]) == set(PHASES)
+
+
+def test_a_last_snapshot_that_fails_is_a_warning_and_the_series_are_closed():
+    class Broken(FakeWriter):
+        def write(self, *a):
+            raise ValueError("Unable to create group (name already exists)")
+    s, o = FakeSolver(fail_at=3, error=KeyboardInterrupt()), FakeOutputs()
+    o.writer = Broken()
+    loop = _loop(s, o)
+    loop.run()
+    assert loop.close() == ("interrupted", "interrupted by the user (Ctrl-C)")
+    assert o.closed and s.warnings == ["the last snapshot: ValueError: Unable to create group "
+                                       "(name already exists)"]

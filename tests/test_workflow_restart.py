@@ -86,6 +86,22 @@ def test_one_way_killed_and_restarted_gives_the_uninterrupted_files(tmp_path):
         (tmp_path / "whole" / "structure.xdmf").read_text().count("<Time ")
 
 
+def test_restart_reads_a_structure_index_cut_short(tmp_path):
+    """A kill while dolfinx rewrote structure.xdmf leaves it empty: the restart reads the copy
+    of its last whole frame (structure.xdmf.last) and gives the uninterrupted run's files."""
+    args = SABO + ["--t-end", "0.2", "--checkpoint-every", "0.1"]
+    assert sabo_dam.main(args + ["--output-dir", str(tmp_path / "whole")]) == 0
+    cut = tmp_path / "cut"
+    shutil.copytree(tmp_path / "whole", cut)
+    checkpoint.all_checkpoints(cut)[-1].unlink()
+    (cut / "summary.json").unlink()
+    (cut / "structure.xdmf").write_text("")
+    assert sabo_dam.main(["--restart", str(cut)]) == 0
+    _series_equal(tmp_path / "whole", cut, ("probes.csv", "force.csv", "plate_tip.csv", "coupling.csv"))
+    times = [(d / "structure.xdmf").read_text().count("<Time ") for d in (tmp_path / "whole", cut)]
+    assert times[0] == times[1] > 2
+
+
 def test_implicit_restart_from_the_older_checkpoint_is_bit_identical(tmp_path):
     """The implicit gate (IQN-IMVJ: its Jacobian, the secants, the extrapolation carried in the
     checkpoint): restarted from the older of the two checkpoints kept."""

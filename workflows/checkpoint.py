@@ -122,13 +122,17 @@ def cut_particles(out_dir: Path, t: float) -> list[tuple[float, int]]:
 
 def cut_structure_xdmf(path: Path, t: float) -> None:
     """Drop the time steps after t from a dolfinx XDMF index and their datasets from its HDF5
-    file (a restart writes them again)."""
+    file (a restart writes them again). An index cut short by a kill (dolfinx rewrites it in
+    place) is read from the copy of its last whole frame (``structure.xdmf.last``); datasets
+    of a frame the kill interrupted, in the HDF5 file but not in the index, are dropped too."""
+    from structure.solver import last_index
     path = Path(path)
     if not path.is_file():
         return
     ET.register_namespace("xi", "http://www.w3.org/2001/XInclude")   # keep dolfinx's prefix
-    tree = ET.parse(path)
+    tree = _read_index(path, last_index(path))
     data: list[str] = []
+    h5_files = set()
     for coll in tree.iter("Grid"):
         drop = []
         for g in list(coll):
@@ -140,20 +144,53 @@ def cut_structure_xdmf(path: Path, t: float) -> None:
         for g in drop:
             coll.remove(g)
             data += [d.text.strip() for d in g.iter("DataItem") if d.text and ":" in d.text]
+    for d in tree.iter("DataItem"):
+        if d.text and ":" in d.text:
+            h5_files.add(d.text.strip().partition(":")[0])
     import h5py
-    by_file: dict[str, list[str]] = {}
-    for item in data:
+    for item in data:                          # the dropped frames' datasets
         fname, _, dset = item.partition(":")
-        by_file.setdefault(fname, []).append(dset)
-    for fname, dsets in by_file.items():
-        h5 = path.parent / fname
-        if h5.is_file():
-            with h5py.File(h5, "a") as f:
-                for dset in dsets:
-                    if dset in f:
-                        del f[dset]
+        h5_files.add(fname)
+        if (path.parent / fname).is_file():
+            with h5py.File(path.parent / fname, "a") as f:
+                if dset in f:
+                    del f[dset]
+    for fname in h5_files:                     # and those of a frame the index never listed
+        _drop_frames_after(path.parent / fname, t)
     from workflows.output import replace_atomically
-    replace_atomically(path, '<?xml version="1.0"?>\n' + ET.tostring(tree.getroot(), encoding="unicode"))
+    text = '<?xml version="1.0"?>\n' + ET.tostring(tree.getroot(), encoding="unicode")
+    replace_atomically(path, text)
+    replace_atomically(last_index(path), text)
+
+
+def _read_index(path: Path, last: Path):
+    """The XDMF index at ``path``, or (cut short) the copy ``last`` of its last whole frame."""
+    from workflows.config import ConfigError
+    try:
+        return ET.parse(path)
+    except ET.ParseError:
+        if last.is_file():
+            return ET.parse(last)
+        raise ConfigError(f"--restart: {path} is cut short (the run was killed while writing "
+                          f"it) and there is no {last.name} beside it") from None
+
+
+def _drop_frames_after(h5: Path, t: float) -> None:
+    """Delete the ``/Function/<name>/<time>`` datasets of times after ``t`` (dolfinx names a
+    frame's dataset by its time, '.' written '_')."""
+    import h5py
+    if not h5.is_file():
+        return
+    with h5py.File(h5, "a") as f:
+        for fn in list(f.get("Function", {})):
+            grp = f["Function"][fn]
+            for name in list(grp):
+                try:
+                    tn = float(name.replace("_", "."))
+                except ValueError:
+                    continue
+                if tn > t + 1e-12:
+                    del grp[name]
 
 
 def cut_loads(path: Path, n: int) -> None:
