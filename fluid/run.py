@@ -20,6 +20,8 @@ import math
 import time
 import traceback
 
+import numpy as np
+
 from fluid.progress import Progress
 from fluid.solver import PHASES, FluidDivergence
 
@@ -82,7 +84,7 @@ class TimeLoop:
         self.snapshot_dt, self.snapshot_tag = snapshot_dt or 0.0, snapshot_tag
         self.on_checkpoint, self.faults = on_checkpoint, tuple(faults)
         self.every = checkpoint_every if on_checkpoint is not None else 0.0
-        self.status, self.error, self.last_good = "completed", None, None
+        self.status, self.error, self.last_good, self._good = "completed", None, None, None
         self.t0 = time.perf_counter()
         self.steps0 = solver.step_count
         self.n = resume.get("n", 0) if resume is not None else 0
@@ -116,7 +118,7 @@ class TimeLoop:
     def _unit(self, bar) -> None:
         """One unit, then its samples, snapshot, checkpoint and progress line when due."""
         s = self.solver
-        self.last_good = (s.t, s.x.copy(), s.v.copy(), s.p.copy(), s.kind.copy())
+        self._keep_last_good()
         t_unit = time.perf_counter()
         report = self.advance()
         self.n += 1
@@ -128,6 +130,18 @@ class TimeLoop:
         self._write_due()
         if self.progress and self.n % self.progress_every == 0:
             bar.update(s.t, self.describe(self, report) if self.describe else "")
+
+    def _keep_last_good(self) -> None:
+        """The particles before the unit into ``last_good`` (t, x, v, p, kind), copied into
+        arrays kept from unit to unit (new ones only when the particle count changed)."""
+        s = self.solver
+        now = (s.x, s.v, s.p, s.kind)
+        kept = self._good
+        if kept is None or any(a.shape != b.shape for a, b in zip(kept, now)):
+            kept = self._good = tuple(np.empty_like(a) for a in now)
+        for a, b in zip(kept, now):
+            np.copyto(a, b)
+        self.last_good = (s.t, *kept)
 
     def _write_due(self) -> None:
         """The sample, snapshot and checkpoint due after the ``n``-th unit."""

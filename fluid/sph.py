@@ -166,20 +166,40 @@ def uniform_terms(*, particles: Particles, pairs: Pairs, L, V, gscale, correct, 
     (sph2d.uniform_terms if particles.x.shape[1] == 2 else uniform_terms_nd)(*args)
 
 
+@njit(inline="always")
+def _dot(u, j, dim, t0, t1, t2):
+    """u_j . (t0, t1, t2)[:dim], summed from 0.0 in the order of the components."""
+    s = 0.0
+    s += u[j, 0] * t0
+    if dim > 1:
+        s += u[j, 1] * t1
+    if dim > 2:
+        s += u[j, 2] * t2
+    return s
+
+
 @pjit
 def uniform_terms_nd(x, kind, start, nbr, F, L, V, gscale, correct, normalise, uni, S):
-    """``uniform_terms`` for any dim."""
+    """``uniform_terms`` for any dim (<= 3; its vectors held in scalars: nothing allocated
+    per particle)."""
     n, dim = x.shape
     for i in prange(n):
-        q = np.zeros(dim)
+        q0 = q1 = q2 = 0.0
         lat = 0.0
         for k in range(start[i], start[i + 1]):
             j = nbr[k]
             r2 = 0.0
-            for d in range(dim):
-                t = x[i, d] - x[j, d]
+            t = x[i, 0] - x[j, 0]
+            r2 += t * t
+            q0 += V * 2.0 * F[k] * t
+            if dim > 1:
+                t = x[i, 1] - x[j, 1]
                 r2 += t * t
-                q[d] += V * 2.0 * F[k] * t
+                q1 += V * 2.0 * F[k] * t
+            if dim > 2:
+                t = x[i, 2] - x[j, 2]
+                r2 += t * t
+                q2 += V * 2.0 * F[k] * t
             lat += -2.0 * V * F[k] * r2
         S[i] = (lat / (2.0 * dim) if lat > 0.0 else 1.0) if normalise else 1.0
         for d in range(dim):
@@ -188,10 +208,13 @@ def uniform_terms_nd(x, kind, start, nbr, F, L, V, gscale, correct, normalise, u
             continue
         for d in range(dim):
             if correct:
-                for e in range(dim):
-                    uni[i, d] += L[i, d, e] * q[e]
+                uni[i, d] += L[i, d, 0] * q0
+                if dim > 1:
+                    uni[i, d] += L[i, d, 1] * q1
+                if dim > 2:
+                    uni[i, d] += L[i, d, 2] * q2
             else:
-                uni[i, d] = q[d] * gscale
+                uni[i, d] = (q0, q1, q2)[d] * gscale
 
 
 def corrector(*, particles: Particles, vstar, pc, row_of, surface, pairs: Pairs, L, V, rho0, dt,
@@ -782,19 +805,25 @@ def ppe_fill_nd(x, p, kind, row_of, start, nbr, F, V, rho0, dt, div, rho, alpha,
         diag_pos = -1
         fi = kind[i] == FLUID
         si = S[i] if with_uni else 1.0
-        sg = np.zeros(dim)
-        t = np.empty(dim)
+        sg0 = sg1 = sg2 = 0.0     # sum_j V F_ij x_ij (with_uni): scalars, no allocation per row
         for k in range(start[i], start[i + 1]):
             j = nbr[k]
             r2 = 0.0
-            for d in range(dim):
-                t[d] = x[i, d] - x[j, d]
-                r2 += t[d] * t[d]
+            t0 = x[i, 0] - x[j, 0]
+            r2 += t0 * t0
+            t1 = t2 = 0.0
+            if dim > 1:
+                t1 = x[i, 1] - x[j, 1]
+                r2 += t1 * t1
+            if dim > 2:
+                t2 = x[i, 2] - x[j, 2]
+                r2 += t2 * t2
             a = -2.0 * V * F[k]
             lat += a * r2
             if with_uni:
-                for d in range(dim):
-                    sg[d] += V * F[k] * t[d]
+                sg0 += V * F[k] * t0
+                sg1 += V * F[k] * t1
+                sg2 += V * F[k] * t2
             rj = row_of[j]
             if rj < 0 and kind[j] != FLUID:
                 continue  # dry wall: no fluid around it, it drops out (Neumann)
@@ -807,15 +836,9 @@ def ppe_fill_nd(x, p, kind, row_of, start, nbr, F, V, rho0, dt, div, rho, alpha,
                 if with_uni:
                     kk = 0.0
                     if kind[j] == FLUID:      # K_ij: row i's divergence of j's uniform part
-                        uj = 0.0
-                        for d in range(dim):
-                            uj += uni[j, d] * t[d]
-                        kk += si * V * F[k] * uj
+                        kk += si * V * F[k] * _dot(uni, j, dim, t0, t1, t2)
                     if fi:                    # K_ji: row j's divergence of i's
-                        ui = 0.0
-                        for d in range(dim):
-                            ui += uni[i, d] * t[d]
-                        kk -= S[j] * V * F[k] * ui
+                        kk -= S[j] * V * F[k] * _dot(uni, i, dim, t0, t1, t2)
                     data[pos] = -a - 0.5 * kk
                 else:
                     data[pos] = -a
@@ -823,17 +846,11 @@ def ppe_fill_nd(x, p, kind, row_of, start, nbr, F, V, rho0, dt, div, rho, alpha,
             else:
                 rhs_d += a * (-p[j])  # Dirichlet: p'_j = -p_j (p_{n+1} = 0 at the surface)
                 if with_uni:          # -K_ij p_j of a Dirichlet fluid neighbour
-                    uj = 0.0
-                    for d in range(dim):
-                        uj += uni[j, d] * t[d]
-                    rhs_d -= si * V * F[k] * uj * p[j]
+                    rhs_d -= si * V * F[k] * _dot(uni, j, dim, t0, t1, t2) * p[j]
         if diag_pos < 0:
             diag_pos = pos
         if with_uni and fi:       # -K_ii = S_i u_i . sum_j V F_ij x_ij
-            ui = 0.0
-            for d in range(dim):
-                ui += uni[i, d] * sg[d]
-            diag += si * ui
+            diag += si * _dot(uni, i, dim, sg0, sg1, sg2)
         indices[diag_pos] = r
         data[diag_pos] = diag
         s = 1.0

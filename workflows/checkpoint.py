@@ -132,7 +132,6 @@ def cut_structure_xdmf(path: Path, t: float) -> None:
     ET.register_namespace("xi", "http://www.w3.org/2001/XInclude")   # keep dolfinx's prefix
     tree = _read_index(path, last_index(path))
     data: list[str] = []
-    h5_files = set()
     for coll in tree.iter("Grid"):
         drop = []
         for g in list(coll):
@@ -144,19 +143,15 @@ def cut_structure_xdmf(path: Path, t: float) -> None:
         for g in drop:
             coll.remove(g)
             data += [d.text.strip() for d in g.iter("DataItem") if d.text and ":" in d.text]
+    listed: dict[str, list[str]] = {}         # the dropped frames' datasets, by file
     for d in tree.iter("DataItem"):
         if d.text and ":" in d.text:
-            h5_files.add(d.text.strip().partition(":")[0])
-    import h5py
-    for item in data:                          # the dropped frames' datasets
+            listed.setdefault(d.text.strip().partition(":")[0], [])
+    for item in data:
         fname, _, dset = item.partition(":")
-        h5_files.add(fname)
-        if (path.parent / fname).is_file():
-            with h5py.File(path.parent / fname, "a") as f:
-                if dset in f:
-                    del f[dset]
-    for fname in h5_files:                     # and those of a frame the index never listed
-        _drop_frames_after(path.parent / fname, t)
+        listed.setdefault(fname, []).append(dset)
+    for fname, dsets in listed.items():
+        _drop_frames_after(path.parent / fname, t, dsets)
     from workflows.output import replace_atomically
     text = '<?xml version="1.0"?>\n' + ET.tostring(tree.getroot(), encoding="unicode")
     replace_atomically(path, text)
@@ -175,13 +170,17 @@ def _read_index(path: Path, last: Path):
                           f"it) and there is no {last.name} beside it") from None
 
 
-def _drop_frames_after(h5: Path, t: float) -> None:
-    """Delete the ``/Function/<name>/<time>`` datasets of times after ``t`` (dolfinx names a
-    frame's dataset by its time, '.' written '_')."""
+def _drop_frames_after(h5: Path, t: float, dsets: list[str]) -> None:
+    """Delete from ``h5`` the datasets ``dsets`` and every ``/Function/<name>/<time>`` of a time
+    after ``t`` (dolfinx names a frame's dataset by its time, '.' written '_': also those of a
+    frame the index never listed)."""
     import h5py
     if not h5.is_file():
         return
     with h5py.File(h5, "a") as f:
+        for dset in dsets:
+            if dset in f:
+                del f[dset]
         for fn in list(f.get("Function", {})):
             grp = f["Function"][fn]
             for name in list(grp):
